@@ -1,0 +1,232 @@
+"""The one small base class every agent shares: construction, the learn loop, predict's shapes, save/load.
+
+An agent is written in three parts, as a DQN agent is: setup (`_setup`, building tables or networks),
+training (`_step`: one env step, or one step of every env, and whatever learning it triggers) and
+prediction (`predict`). The base owns only what is the same for all of them.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from agents import config as cfg
+from agents import saving
+
+try:
+    __version__ = version("keras-actor-critic")
+except PackageNotFoundError:  # running from a source tree that was not installed
+    __version__ = "0.0.0"
+
+Callback = Callable[["Agent"], "bool | None"]
+"""Called after every finished training episode with the agent; returning False stops `learn`."""
+
+
+def make_env(env: gym.Env | str, **kwargs: Any) -> gym.Env:
+    """An env id becomes `gym.make(id)`; an env is used as it is."""
+    if isinstance(env, str):
+        import envs  # noqa: F401 - registers RobotMaze-v0
+
+        return gym.make(env, **kwargs)
+    if not isinstance(env, gym.Env):
+        raise TypeError(f"env must be a gymnasium Env or an env id string, got {type(env).__name__}")
+    return env
+
+
+def env_id(env: gym.Env) -> str | None:
+    spec = getattr(env, "spec", None)
+    return spec.id if spec is not None else None
+
+
+def check_count(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+class Agent:
+    """Base of every agent: `Agent(env, *, seed=None, **hyperparameters)`.
+
+    Subclasses set `Config` (a dataclass, one docstring per field) and implement `check_spaces`, `_setup`,
+    `_step`, `_act` and, for what a save must hold beyond the base's, `_save` / `_read_state` /
+    `_set_state`.
+    """
+
+    Config: ClassVar[type]
+    registry: ClassVar[dict[str, type[Agent]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        Agent.registry[cls.__name__] = cls
+
+    def __init__(self, env: gym.Env | str, *, seed: int | None = None, **hyperparameters: Any) -> None:
+        self.config = cfg.make_config(self.Config, type(self).__name__, hyperparameters)
+        self.env = make_env(env)
+        self.observation_space = self.env.observation_space
+        self.action_space = self.env.action_space
+        self.check_spaces(self.observation_space, self.action_space)
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
+            raise TypeError(f"seed must be an integer or None, got {seed!r}")
+        self.seed = None if seed is None else int(seed)
+        self.num_timesteps = 0
+        self.episode_returns: list[float] = []
+        self.episode_lengths: list[int] = []
+        seeds = np.random.SeedSequence(self.seed).spawn(2)
+        self.rng = np.random.default_rng(seeds[0])
+        """Every random draw of training (exploration, env reset seeds) comes from here."""
+        self.predict_rng = np.random.default_rng(seeds[1])
+        """`predict(deterministic=False)` draws from its own stream so evaluating never shifts training."""
+        self._setup()
+
+    # ---- what subclasses provide ------------------------------------------------------------------
+    @classmethod
+    def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
+        raise NotImplementedError
+
+    def _setup(self) -> None:
+        raise NotImplementedError
+
+    def _step(self) -> list[tuple[float, int]]:
+        """Advance training by one env step (of every env); return the episodes that finished."""
+        raise NotImplementedError
+
+    def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        """Actions for a batch of observations."""
+        raise NotImplementedError
+
+    def _save(self, folder: Path) -> None:
+        """Write what this agent's learning depends on into `folder`."""
+
+    @classmethod
+    def _read_state(cls, folder: Path) -> dict[str, Any]:
+        """Read and check every file of a save before anything is changed."""
+        return {}
+
+    def _set_state(self, state: dict[str, Any]) -> None:
+        """Install what `_read_state` returned."""
+
+    def _reset_seed(self) -> int:
+        """A seed for an env reset that starts from scratch, drawn from the agent's own stream."""
+        return int(self.rng.integers(2**31 - 1))
+
+    # ---- the public surface -----------------------------------------------------------------------
+    @property
+    def hyperparameters(self) -> dict[str, Any]:
+        return cfg.to_json(self.config)
+
+    def learn(self, total_timesteps: int, callback: Callback | None = None) -> Agent:
+        """Train for `total_timesteps` more env steps, continuing the episode in progress.
+
+        A vectorised agent advances all its envs together, so it may overshoot by up to n_envs - 1.
+        """
+        end = self.num_timesteps + check_count("total_timesteps", total_timesteps)
+        while self.num_timesteps < end:
+            for episode_return, length in self._step():
+                self.episode_returns.append(float(episode_return))
+                self.episode_lengths.append(int(length))
+                if callback is not None and callback(self) is False:
+                    return self
+        return self
+
+    def predict(self, obs: Any, deterministic: bool = True) -> Any:
+        """One observation gives one action; a batch gives a batch."""
+        batch, single = self._as_batch(obs)
+        actions = self._act(batch, deterministic)
+        return actions[0] if single else actions
+
+    def _as_batch(self, obs: Any) -> tuple[np.ndarray, bool]:
+        space = self.observation_space
+        arr = np.asarray(obs)
+        if isinstance(space, gym.spaces.Discrete):
+            if arr.ndim > 1 or not np.issubdtype(arr.dtype, np.integer):
+                raise ValueError(f"observation {obs!r} is not an index of {space}")
+            return arr.reshape(-1).astype(np.int64), arr.ndim == 0
+        shape = space.shape
+        if arr.shape == shape:
+            return arr[None].astype(space.dtype), True
+        if arr.shape[1:] == shape:
+            return arr.astype(space.dtype), False
+        raise ValueError(f"observation of shape {arr.shape} does not fit {space}")
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the agent to the folder `path`, replacing any previous save there in one atomic step."""
+        config = {
+            "class": type(self).__name__,
+            "format": saving.SAVE_FORMAT,
+            "version": __version__,
+            "hyperparameters": self.hyperparameters,
+            "seed": self.seed,
+            "env_id": env_id(self.env),
+            "env_kwargs": _json_kwargs(self.env),
+            "observation_space": saving.space_to_json(self.observation_space),
+            "action_space": saving.space_to_json(self.action_space),
+            "num_timesteps": self.num_timesteps,
+            "rng": saving.rng_state(self.rng),
+            "predict_rng": saving.rng_state(self.predict_rng),
+        }
+        with saving.atomic_directory(path) as tmp:
+            np.savez(
+                tmp / "episodes.npz",
+                returns=np.asarray(self.episode_returns, np.float64),
+                lengths=np.asarray(self.episode_lengths, np.int64),
+            )
+            self._save(tmp)
+            saving.write_json(tmp / "config.json", config)  # written last: a folder with it is complete
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, env: gym.Env | str | None = None) -> Agent:
+        """Load a save; everything is read and checked before the agent is built."""
+        folder = saving.resolve_save(path)
+        config = read_config(folder)
+        saved = config["class"]
+        target = Agent.registry.get(saved) if cls is Agent else cls
+        if target is None:
+            raise ValueError(f"{folder}/config.json names the unknown agent class {saved!r}")
+        if saved != target.__name__:
+            raise ValueError(f"the save at {folder} holds a {saved}, not a {target.__name__}")
+        if env is None:
+            if config.get("env_id") is None:
+                raise ValueError(f"the save at {folder} names no env id: pass env=")
+            env = make_env(config["env_id"], **config.get("env_kwargs", {}))
+        env = make_env(env)
+        saving.check_space_fits("observation", config["observation_space"], env.observation_space)
+        saving.check_space_fits("action", config["action_space"], env.action_space)
+        episodes = saving.load_npz(folder / "episodes.npz", ("returns", "lengths"))
+        state = target._read_state(folder)
+        agent = target(env, seed=config.get("seed"), **config["hyperparameters"])
+        agent.num_timesteps = int(config["num_timesteps"])
+        agent.episode_returns = [float(x) for x in episodes["returns"]]
+        agent.episode_lengths = [int(x) for x in episodes["lengths"]]
+        saving.set_rng_state(agent.rng, config["rng"])
+        saving.set_rng_state(agent.predict_rng, config["predict_rng"])
+        agent._set_state(state)
+        return agent
+
+
+def read_config(folder: Path) -> dict[str, Any]:
+    """config.json of a save, checked for the keys and the format this version reads."""
+    config = saving.read_json(folder / "config.json")
+    needed = ("class", "format", "hyperparameters", "observation_space", "action_space", "num_timesteps")
+    missing = [k for k in needed if k not in config]
+    if missing:
+        raise ValueError(f"{folder}/config.json lacks {missing[0]!r}")
+    if config["format"] != saving.SAVE_FORMAT:
+        raise ValueError(
+            f"{folder} was saved in format {config['format']} by keras-actor-critic "
+            f"{config.get('version', '?')}; this version ({__version__}) reads format {saving.SAVE_FORMAT}"
+        )
+    return config
+
+
+def _json_kwargs(env: gym.Env) -> dict[str, Any]:
+    """The env's make() keyword arguments, kept so `load_agent(path)` can remake the same env."""
+    spec = getattr(env, "spec", None)
+    kwargs = dict(spec.kwargs) if spec is not None else {}
+    kwargs.pop("render_mode", None)
+    return {k: v for k, v in kwargs.items() if isinstance(v, (int, float, str, bool, list, type(None)))}

@@ -1,0 +1,121 @@
+"""Hyperparameter dataclasses: checked on construction, typed from text for the command line."""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from typing import Any, Literal
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _coerce(owner: str, name: str, kind: Any, value: Any) -> Any:
+    """Return `value` as the declared type, or raise naming the field; no silent truncation."""
+    origin = typing.get_origin(kind)
+    if origin is Literal:
+        if value not in typing.get_args(kind):
+            choices = ", ".join(repr(c) for c in typing.get_args(kind))
+            raise ValueError(f"{owner}: {name}={value!r} is not one of {choices}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(kind)
+        if value is None and type(None) in options:
+            return None
+        kind = next(o for o in options if o is not type(None))
+        origin = typing.get_origin(kind)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise TypeError(f"{owner}: {name} must be a sequence of numbers, got {value!r}")
+        item = typing.get_args(kind)[0]
+        return tuple(_coerce(owner, name, item, v) for v in value)
+    if kind is bool:
+        if not isinstance(value, (bool,)):
+            raise TypeError(f"{owner}: {name} must be true or false, got {value!r}")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise TypeError(f"{owner}: {name} must be an integer, got {value!r}")
+        return value
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise TypeError(f"{owner}: {name} must be a number, got {value!r}")
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise TypeError(f"{owner}: {name} must be a string, got {value!r}")
+        return value
+    return value
+
+
+def make_config(cls: type, owner: str, values: dict[str, Any]) -> Any:
+    """Build the dataclass `cls` from keyword values, refusing unknown names and wrong types."""
+    hints = _hints(cls)
+    unknown = sorted(set(values) - set(hints))
+    if unknown:
+        raise TypeError(
+            f"{owner}: unknown hyperparameter {unknown[0]!r}; known: {', '.join(sorted(hints))}"
+        )
+    checked = {name: _coerce(owner, name, hints[name], v) for name, v in values.items()}
+    config = cls(**checked)
+    check = getattr(config, "check", None)
+    if check is not None:
+        check()
+    return config
+
+
+def to_json(config: Any) -> dict[str, Any]:
+    """Every field with defaults filled in; tuples become lists so the dict is JSON-serialisable."""
+    out = dataclasses.asdict(config)
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
+def parse_value(cls: type, owner: str, name: str, text: str) -> Any:
+    """Turn the text of `--set name=text` into the field's declared type."""
+    hints = _hints(cls)
+    if name not in hints:
+        raise TypeError(f"{owner}: unknown hyperparameter {name!r}; known: {', '.join(sorted(hints))}")
+    kind = hints[name]
+    options = typing.get_args(kind) if typing.get_origin(kind) in (typing.Union, types.UnionType) else ()
+    if text.lower() in ("none", "null") and type(None) in options:
+        return None
+    if options:
+        kind = next(o for o in options if o is not type(None))
+    origin = typing.get_origin(kind)
+    try:
+        if kind is bool:
+            lowered = text.lower()
+            if lowered not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError(text)
+            value: Any = lowered in ("true", "1", "yes")
+        elif kind is int:
+            value = int(text.replace("_", ""))
+        elif kind is float:
+            value = float(text)
+        elif origin is tuple:
+            item = typing.get_args(kind)[0]
+            value = tuple(item(p) for p in text.replace(" ", "").split(",") if p)
+        else:
+            value = text
+    except ValueError:
+        label = getattr(kind, "__name__", str(kind))
+        raise ValueError(f"{owner}: {name}={text!r} is not a valid {label}") from None
+    return _coerce(owner, name, hints[name], value)
+
+
+def positive(owner: str, **values: float) -> None:
+    """Raise ValueError naming the first value that is not > 0."""
+    for name, value in values.items():
+        if not value > 0:
+            raise ValueError(f"{owner}: {name} must be > 0, got {value!r}")
+
+
+def in_unit_interval(owner: str, **values: float) -> None:
+    """Raise ValueError naming the first value outside [0, 1]."""
+    for name, value in values.items():
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"{owner}: {name} must be in [0, 1], got {value!r}")

@@ -1,0 +1,98 @@
+"""What the deep agents share: observation inputs, small MLPs, and Keras files saved and loaded safely."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow loads: silence its start-up chatter
+
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import keras  # noqa: E402
+import numpy as np  # noqa: E402
+import tensorflow as tf  # noqa: E402
+
+
+def seed_everything(seed: int | None) -> None:
+    """Seed Keras' initialisers and TensorFlow's ops, so the same seed builds the same networks."""
+    if seed is not None:
+        keras.utils.set_random_seed(seed)
+
+
+def observation_input(space: gym.Space, name: str = "obs") -> tuple[keras.KerasTensor, keras.KerasTensor]:
+    """The model's input for raw observations and the float features a network starts from.
+
+    A Discrete observation enters as its integer index and is one-hot encoded by a built-in layer, so a
+    saved model maps raw observations to outputs with nothing of this project around it.
+    """
+    if isinstance(space, gym.spaces.Discrete):
+        inputs = keras.Input(shape=(), dtype="int64", name=name)
+        shifted = inputs if space.start == 0 else keras.layers.Rescaling(1.0, offset=-float(space.start))(inputs)
+        features = keras.layers.CategoryEncoding(int(space.n), output_mode="one_hot", name="one_hot")(shifted)
+        return inputs, features
+    if isinstance(space, gym.spaces.Box):
+        inputs = keras.Input(shape=space.shape, dtype="float32", name=name)
+        features = keras.layers.Flatten()(inputs) if len(space.shape) > 1 else inputs
+        return inputs, features
+    raise ValueError(f"unsupported observation space {space}: use Box or Discrete")
+
+
+def mlp(x: keras.KerasTensor, hidden: tuple[int, ...], activation: str = "tanh") -> keras.KerasTensor:
+    for i, units in enumerate(hidden):
+        x = keras.layers.Dense(units, activation=activation, name=f"hidden_{i}")(x)
+    return x
+
+
+def observation_dtype(space: gym.Space) -> np.dtype:
+    return np.dtype(np.int64) if isinstance(space, gym.spaces.Discrete) else np.dtype(np.float32)
+
+
+# ---- files --------------------------------------------------------------------------------------------
+
+def load_model(path: Path) -> keras.Model:
+    """A `.keras` file loaded with safe mode on (a Lambda layer or other stored code is refused, never run)."""
+    if not path.is_file():
+        raise ValueError(f"{path} is missing")
+    try:
+        return keras.saving.load_model(path, compile=False, safe_mode=True)
+    except Exception as e:  # Keras raises many types for bad files; name the file, keep the reason
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{path} cannot be loaded as a Keras model: {reason[:300]}") from None
+
+
+def optimizer_arrays(prefix: str, optimizer: keras.optimizers.Optimizer) -> dict[str, np.ndarray]:
+    """An optimiser's state (iteration count, slots) as named arrays for an .npz file."""
+    return {f"{prefix}/{i}": v.numpy() for i, v in enumerate(optimizer.variables)}
+
+
+def set_optimizer_arrays(
+    prefix: str, optimizer: keras.optimizers.Optimizer, variables: list[Any], arrays: dict[str, np.ndarray]
+) -> None:
+    """Build the optimiser for `variables`, then restore its state, checking every shape first."""
+    if not optimizer.built:
+        optimizer.build(variables)
+    slots = optimizer.variables
+    saved = [arrays.get(f"{prefix}/{i}") for i in range(len(slots))]
+    for i, (slot, value) in enumerate(zip(slots, saved)):
+        if value is None or tuple(value.shape) != tuple(slot.shape):
+            raise ValueError(f"optimizer state {prefix}/{i} is missing or has the wrong shape")
+    for slot, value in zip(slots, saved):
+        slot.assign(value)
+
+
+def copy_weights(source: keras.Model, target: keras.Model) -> None:
+    """Copy every weight of `source` into `target`, checking they are the same network first."""
+    src, dst = source.weights, target.weights
+    if len(src) != len(dst) or any(tuple(a.shape) != tuple(b.shape) for a, b in zip(src, dst)):
+        raise ValueError(f"model {source.name!r} does not fit the network {target.name!r}")
+    for a, b in zip(src, dst):
+        b.assign(a)
+
+
+def check_finite(step: int, **values: tf.Tensor | np.ndarray | float) -> None:
+    """Stop training on a non-finite loss, gradient norm or weight, naming the step and the quantity."""
+    for name, value in values.items():
+        if not np.all(np.isfinite(np.asarray(value))):
+            raise FloatingPointError(f"non-finite {name} at step {step}: training stopped")

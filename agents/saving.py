@@ -1,0 +1,202 @@
+"""Save folders: atomic replacement, spaces as JSON, and loading that checks before it trusts.
+
+Nothing here reads pickle: arrays go through `np.load(..., allow_pickle=False)`, the rest is JSON.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import json
+import os
+import shutil
+import uuid
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+SAVE_FORMAT = 1
+"""Bumped whenever a save's layout changes in a way older code cannot read."""
+
+_RENAME_EXCHANGE = 2
+_libc = None
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one system call (Linux renameat2); False where the system cannot."""
+    global _libc
+    if _libc is None:
+        try:
+            _libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            _libc.renameat2  # noqa: B018 - probe that the symbol exists
+        except (OSError, AttributeError):
+            _libc = False
+    if not _libc:
+        return False
+    at_fdcwd = -100
+    rc = _libc.renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE)
+    return rc == 0
+
+
+def _fsync_tree(root: Path) -> None:
+    for dirpath, _dirs, files in os.walk(root):
+        for name in files:
+            fd = os.open(os.path.join(dirpath, name), os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        _fsync_dir(Path(dirpath))
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary folder beside `path`; on success swap it into place in one step.
+
+    At every instant `path` holds either the previous complete save or the new one: the new folder is
+    written and fsynced first, then exchanged with the old one by `renameat2(RENAME_EXCHANGE)`. Where the
+    system lacks that call, the old folder is first renamed to a `.old` sibling that `resolve_save` falls
+    back to, so a kill between the two renames still leaves a loadable save.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"cannot save to {path}: it exists and is not a directory")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    try:
+        yield tmp
+        _fsync_tree(tmp)
+        if path.exists():
+            if not _exchange(tmp, path):
+                old = _old_sibling(path)
+                if old.exists():
+                    shutil.rmtree(old)
+                os.rename(path, old)
+                os.rename(tmp, path)
+                _fsync_dir(path.parent)
+                shutil.rmtree(old)
+                return
+            _fsync_dir(path.parent)
+        else:
+            os.rename(tmp, path)
+            _fsync_dir(path.parent)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _old_sibling(path: Path) -> Path:
+    return path.parent / f".{path.name}.old"
+
+
+def resolve_save(path: str | os.PathLike) -> Path:
+    """The folder to read: `path`, or the `.old` sibling left by a save that was killed mid-swap."""
+    path = Path(path)
+    if (path / "config.json").is_file():
+        return path
+    old = _old_sibling(path)
+    if not path.exists() and (old / "config.json").is_file():
+        return old
+    if not path.exists():
+        raise FileNotFoundError(f"no save at {path}: the folder does not exist")
+    if not path.is_dir():
+        raise ValueError(f"no save at {path}: it is not a folder")
+    raise ValueError(f"no save at {path}: config.json is missing")
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{path} is missing") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path} is not valid JSON: {e}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} does not hold a JSON object")
+    return data
+
+
+def load_npz(path: Path, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Every array of an .npz file in memory, read without pickle; ValueError naming the file otherwise."""
+    if not path.is_file():
+        raise ValueError(f"{path} is missing")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError) as e:
+        raise ValueError(f"{path} is corrupt or not an .npz file ({type(e).__name__}: {e})") from None
+    missing = [k for k in required if k not in arrays]
+    if missing:
+        raise ValueError(f"{path} lacks the array {missing[0]!r}")
+    return arrays
+
+
+# ---- spaces -------------------------------------------------------------------------------------------
+
+def _num(x: float) -> float | str:
+    return float(x) if np.isfinite(x) else ("inf" if x > 0 else "-inf")
+
+
+def space_to_json(space: gym.Space) -> dict[str, Any]:
+    if isinstance(space, gym.spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    if isinstance(space, gym.spaces.Box):
+        return {
+            "type": "Box",
+            "shape": list(space.shape),
+            "dtype": str(space.dtype),
+            "low": [_num(x) for x in space.low.ravel()],
+            "high": [_num(x) for x in space.high.ravel()],
+        }
+    raise ValueError(f"cannot describe the space {space}: only Discrete and Box are supported")
+
+
+def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space) -> None:
+    """Raise ValueError when the env's `space` is not the one the save was trained on."""
+    try:
+        current = space_to_json(space)
+    except ValueError:
+        current = {"type": type(space).__name__}
+    keys = ("type", "n", "start") if saved.get("type") == "Discrete" else ("type", "shape", "low", "high")
+    if any(saved.get(k) != current.get(k) for k in keys):
+        raise ValueError(
+            f"the save's {what} space {_describe(saved)} does not fit the env's {_describe(current)}"
+        )
+
+
+def _describe(desc: dict[str, Any]) -> str:
+    if desc.get("type") == "Discrete":
+        return f"Discrete({desc['n']})"
+    if desc.get("type") == "Box":
+        return f"Box(shape={tuple(desc['shape'])})"
+    return str(desc.get("type"))
+
+
+# ---- random-number streams ----------------------------------------------------------------------------
+
+def rng_state(rng: np.random.Generator) -> dict[str, Any]:
+    return rng.bit_generator.state
+
+
+def set_rng_state(rng: np.random.Generator, state: dict[str, Any]) -> None:
+    if state.get("bit_generator") != type(rng.bit_generator).__name__:
+        raise ValueError(f"saved random state is for {state.get('bit_generator')!r}")
+    rng.bit_generator.state = state

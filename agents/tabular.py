@@ -1,0 +1,73 @@
+"""What the tabular agents share: Discrete spaces, one env, the episode loop's bookkeeping, tables.npz."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents import saving
+from agents.base import Agent
+
+
+def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
+    """`start` moving linearly to `end` over `duration` steps, then `end`; `duration` 0 means `start`."""
+    if duration <= 0:
+        return start
+    return start + (end - start) * min(1.0, t / duration)
+
+
+class TabularAgent(Agent):
+    """An agent whose state is a few numpy tables indexed by the Discrete observation."""
+
+    tables: tuple[str, ...] = ()
+    """Attribute names of the arrays saved in tables.npz."""
+
+    @classmethod
+    def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
+        for what, space in (("observation", observation_space), ("action", action_space)):
+            if not isinstance(space, gym.spaces.Discrete):
+                raise ValueError(f"{cls.__name__} needs a Discrete {what} space, got {space}")
+
+    @property
+    def n_states(self) -> int:
+        return int(self.observation_space.n)
+
+    @property
+    def n_actions(self) -> int:
+        return int(self.action_space.n)
+
+    def _start_episode(self) -> int:
+        """Reset the env; the seed comes from the agent's stream so a loaded agent replays alike."""
+        self._episode_return = 0.0
+        self._episode_length = 0
+        obs, _ = self.env.reset(seed=self._reset_seed())
+        return int(obs) - self.observation_space.start
+
+    def _end_step(self, reward: float, done: bool) -> list[tuple[float, int]]:
+        """Count the step; when the episode ended, report it and forget the episode in progress."""
+        self.num_timesteps += 1
+        self._episode_return += reward
+        self._episode_length += 1
+        if not done:
+            return []
+        self._obs = None
+        return [(self._episode_return, self._episode_length)]
+
+    def _save(self, folder: Path) -> None:
+        np.savez(folder / "tables.npz", **{name: getattr(self, name) for name in self.tables})
+
+    @classmethod
+    def _read_state(cls, folder: Path) -> dict[str, Any]:
+        return saving.load_npz(folder / "tables.npz", cls.tables)
+
+    def _set_state(self, state: dict[str, Any]) -> None:
+        for name in self.tables:
+            current = getattr(self, name)
+            if state[name].shape != current.shape:
+                raise ValueError(
+                    f"tables.npz: {name} has shape {state[name].shape}, expected {current.shape}"
+                )
+            setattr(self, name, state[name].astype(current.dtype))

@@ -1,0 +1,105 @@
+"""Tabular actor-critic (Sutton & Barto, 1st ed., section 6.6; traces as in section 7.7).
+
+The actor is a Gibbs softmax over preferences p(s, a); the critic is a state-value table V(s). After
+every action the critic computes the TD error delta = r + gamma V(s') - V(s) (V(s') = 0 on
+termination), and that one scalar drives both:
+    V(s)    += critic_learning_rate * delta
+    p(s, a) += actor_learning_rate  * delta * c,   c = 1 ("plain") or 1 - pi(s, a) ("inverse").
+With trace_decay = lambda > 0 both updates are spread over eligibility traces instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from agents import config as cfg
+from agents.tabular import TabularAgent
+
+
+@dataclass
+class TabularActorCriticConfig:
+    actor_learning_rate: float = 0.1
+    """Step size beta of the preference update."""
+    critic_learning_rate: float = 0.1
+    """Step size alpha of the value update."""
+    gamma: float = 0.99
+    """Discount factor."""
+    credit: Literal["plain", "inverse"] = "plain"
+    """"plain": p += beta delta; "inverse": p += beta delta (1 - pi(s,a)), smaller steps for likely actions."""
+    trace_decay: float = 0.0
+    """lambda of the eligibility traces of actor and critic; 0 is the one-step method."""
+
+    def check(self) -> None:
+        name = "TabularActorCriticConfig"
+        cfg.positive(name, actor_learning_rate=self.actor_learning_rate)
+        cfg.positive(name, critic_learning_rate=self.critic_learning_rate)
+        cfg.in_unit_interval(name, gamma=self.gamma, trace_decay=self.trace_decay)
+
+
+def softmax(preferences: np.ndarray) -> np.ndarray:
+    """Gibbs distribution over the last axis, shifted by the max so large preferences cannot overflow."""
+    z = np.exp(preferences - preferences.max(axis=-1, keepdims=True))
+    return z / z.sum(axis=-1, keepdims=True)
+
+
+def draw(probs: np.ndarray, u: float) -> int:
+    """The action whose cumulative probability first exceeds the uniform draw u (inverse CDF)."""
+    return min(int(np.searchsorted(np.cumsum(probs), u, side="right")), len(probs) - 1)
+
+
+class TabularActorCritic(TabularAgent):
+    """Separate actor (preferences) and critic (values), both driven by the critic's TD error."""
+
+    Config = TabularActorCriticConfig
+    tables = ("preferences", "values")
+
+    def _setup(self) -> None:
+        self.preferences = np.zeros((self.n_states, self.n_actions))
+        self.values = np.zeros(self.n_states)
+        self._obs: int | None = None
+        if self.config.trace_decay > 0:
+            self._actor_trace = np.zeros_like(self.preferences)
+            self._critic_trace = np.zeros_like(self.values)
+
+    def policy(self, s: int) -> np.ndarray:
+        """pi(s, .): the actor's action probabilities in state s."""
+        return softmax(self.preferences[s])
+
+    def _step(self) -> list[tuple[float, int]]:
+        c = self.config
+        if self._obs is None:
+            self._obs = self._start_episode()
+            if c.trace_decay > 0:
+                self._actor_trace[:] = 0.0
+                self._critic_trace[:] = 0.0
+        s = self._obs
+        pi = self.policy(s)
+        a = draw(pi, self.rng.random())
+        obs, reward, terminated, truncated, _ = self.env.step(a + self.action_space.start)
+        s2 = int(obs) - self.observation_space.start
+        reward = float(reward)
+        delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
+        credit = 1.0 if c.credit == "plain" else 1.0 - pi[a]
+        if c.trace_decay > 0:
+            decay = c.gamma * c.trace_decay
+            self._critic_trace *= decay
+            self._critic_trace[s] += 1.0
+            self._actor_trace *= decay
+            self._actor_trace[s, a] += credit
+            self.values += c.critic_learning_rate * delta * self._critic_trace
+            self.preferences += c.actor_learning_rate * delta * self._actor_trace
+        else:
+            self.values[s] += c.critic_learning_rate * delta
+            self.preferences[s, a] += c.actor_learning_rate * delta * credit
+        self._obs = s2
+        return self._end_step(reward, terminated or truncated)
+
+    def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        states = obs - self.observation_space.start
+        if deterministic:
+            return np.argmax(self.preferences[states], axis=1) + self.action_space.start
+        actions = [draw(self.policy(s), self.predict_rng.random()) for s in states]
+        return np.asarray(actions, np.int64) + self.action_space.start

@@ -1,0 +1,133 @@
+"""Tabular TD control: one core, three targets (Sutton & Barto, sections 6.4-6.6).
+
+Q(s,a) += alpha * (target - Q(s,a)), with the target r + gamma * X and
+- Q-learning (off-policy):  X = max_a' Q(s', a')
+- SARSA (on-policy):        X = Q(s', a'), a' the action the behaviour policy takes next
+- Expected SARSA:           X = sum_a' pi(a'|s') Q(s', a') under the epsilon-greedy policy.
+On termination X = 0; on truncation (time limit) the target still bootstraps from s'.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents import config as cfg
+from agents.tabular import TabularAgent, linear_schedule
+
+
+@dataclass
+class TDConfig:
+    learning_rate: float = 0.1
+    """Step size alpha of the TD update."""
+    gamma: float = 0.99
+    """Discount factor."""
+    epsilon_start: float = 1.0
+    """Exploration rate at step 0."""
+    epsilon_end: float = 0.05
+    """Exploration rate once the decay is over."""
+    epsilon_decay_steps: int = 10_000
+    """Env steps of the linear decay; 0 keeps epsilon_start throughout."""
+
+    def check(self) -> None:
+        cfg.positive("TDConfig", learning_rate=self.learning_rate)
+        cfg.in_unit_interval(
+            "TDConfig", gamma=self.gamma, epsilon_start=self.epsilon_start, epsilon_end=self.epsilon_end
+        )
+        if self.epsilon_decay_steps < 0:
+            raise ValueError(f"epsilon_decay_steps must be >= 0, got {self.epsilon_decay_steps}")
+
+
+class TDControl(TabularAgent):
+    """Epsilon-greedy TD control over a Q-table; subclasses choose the bootstrap target."""
+
+    Config = TDConfig
+    tables = ("q_table",)
+    on_policy = False
+    """True when the next action must be chosen before the update (SARSA)."""
+
+    def _setup(self) -> None:
+        self.q_table = np.zeros((self.n_states, self.n_actions))
+        self._obs: int | None = None
+        self._next_action: int | None = None
+
+    @property
+    def epsilon(self) -> float:
+        c = self.config
+        return linear_schedule(c.epsilon_start, c.epsilon_end, c.epsilon_decay_steps, self.num_timesteps)
+
+    def _greedy(self, row: list[float], rng: np.random.Generator) -> int:
+        """Argmax with ties broken at random: a zero-initialised table must not favour action 0."""
+        best = max(row)
+        ties = [a for a, q in enumerate(row) if q == best]
+        return ties[0] if len(ties) == 1 else ties[int(rng.integers(len(ties)))]
+
+    def _behaviour(self, s: int) -> int:
+        if self.rng.random() < self.epsilon:
+            return int(self.rng.integers(self.n_actions))
+        return self._greedy(self.q_table[s].tolist(), self.rng)
+
+    def _bootstrap(self, s2: int, a2: int | None) -> float:
+        raise NotImplementedError
+
+    def _step(self) -> list[tuple[float, int]]:
+        if self._obs is None:
+            self._obs = self._start_episode()
+            self._next_action = None
+        s = self._obs
+        a = self._next_action if self._next_action is not None else self._behaviour(s)
+        obs, reward, terminated, truncated, _ = self.env.step(a + self.action_space.start)
+        s2 = int(obs) - self.observation_space.start
+        reward = float(reward)
+        a2 = self._behaviour(s2) if self.on_policy and not terminated else None
+        c = self.config
+        target = reward if terminated else reward + c.gamma * self._bootstrap(s2, a2)
+        q = self.q_table
+        q[s, a] += c.learning_rate * (target - q[s, a])
+        self._obs, self._next_action = s2, a2
+        return self._end_step(reward, terminated or truncated)
+
+    def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        states = obs - self.observation_space.start
+        if deterministic:
+            return np.argmax(self.q_table[states], axis=1) + self.action_space.start
+        eps = self.epsilon
+        rng = self.predict_rng
+        actions = [
+            int(rng.integers(self.n_actions)) if rng.random() < eps else self._greedy(self.q_table[s].tolist(), rng)
+            for s in states
+        ]
+        return np.asarray(actions, np.int64) + self.action_space.start
+
+
+class QLearning(TDControl):
+    """Off-policy TD control: learns the greedy policy's values while acting epsilon-greedily."""
+
+    def _bootstrap(self, s2: int, a2: int | None) -> float:
+        return float(self.q_table[s2].max())
+
+
+class Sarsa(TDControl):
+    """On-policy TD control: learns the values of the epsilon-greedy policy it follows."""
+
+    on_policy = True
+
+    def _bootstrap(self, s2: int, a2: int | None) -> float:
+        return float(self.q_table[s2, a2])
+
+
+class ExpectedSarsa(TDControl):
+    """SARSA with the expectation over the next action in place of a sample of it."""
+
+    def _bootstrap(self, s2: int, a2: int | None) -> float:
+        return expected_value(self.q_table[s2], self.epsilon)
+
+
+def expected_value(q_row: np.ndarray, epsilon: float) -> float:
+    """E[Q(s', A)] under epsilon-greedy, the greedy mass split evenly among tied maxima."""
+    n = q_row.shape[0]
+    best = q_row == q_row.max()
+    probs = np.full(n, epsilon / n)
+    probs[best] += (1.0 - epsilon) / best.sum()
+    return float(probs @ q_row)
