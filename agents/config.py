@@ -57,9 +57,7 @@ def make_config(cls: type, owner: str, values: dict[str, Any]) -> Any:
     hints = _hints(cls)
     unknown = sorted(set(values) - set(hints))
     if unknown:
-        raise TypeError(
-            f"{owner}: unknown hyperparameter {unknown[0]!r}; known: {', '.join(sorted(hints))}"
-        )
+        raise TypeError(f"{owner}: unknown hyperparameter {unknown[0]!r}; known: {', '.join(sorted(hints))}")
     checked = {name: _coerce(owner, name, hints[name], v) for name, v in values.items()}
     config = cls(**checked)
     check = getattr(config, "check", None)

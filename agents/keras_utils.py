@@ -6,13 +6,13 @@ import os
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow loads: silence its start-up chatter
 
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+from pathlib import Path
+from typing import Any
 
-import gymnasium as gym  # noqa: E402
-import keras  # noqa: E402
-import numpy as np  # noqa: E402
-import tensorflow as tf  # noqa: E402
+import gymnasium as gym
+import keras
+import numpy as np
+import tensorflow as tf
 
 
 def seed_everything(seed: int | None) -> None:
@@ -29,7 +29,9 @@ def observation_input(space: gym.Space, name: str = "obs") -> tuple[keras.KerasT
     """
     if isinstance(space, gym.spaces.Discrete):
         inputs = keras.Input(shape=(), dtype="int64", name=name)
-        shifted = inputs if space.start == 0 else keras.layers.Rescaling(1.0, offset=-float(space.start))(inputs)
+        shifted = (
+            inputs if space.start == 0 else keras.layers.Rescaling(1.0, offset=-float(space.start))(inputs)
+        )
         features = keras.layers.CategoryEncoding(int(space.n), output_mode="one_hot", name="one_hot")(shifted)
         return inputs, features
     if isinstance(space, gym.spaces.Box):
@@ -51,8 +53,9 @@ def observation_dtype(space: gym.Space) -> np.dtype:
 
 # ---- files --------------------------------------------------------------------------------------------
 
+
 def load_model(path: Path) -> keras.Model:
-    """A `.keras` file loaded with safe mode on (a Lambda layer or other stored code is refused, never run)."""
+    """A `.keras` file loaded with safe mode on: a Lambda layer or other stored code is refused, never run."""
     if not path.is_file():
         raise ValueError(f"{path} is missing")
     try:
@@ -75,19 +78,19 @@ def set_optimizer_arrays(
         optimizer.build(variables)
     slots = optimizer.variables
     saved = [arrays.get(f"{prefix}/{i}") for i in range(len(slots))]
-    for i, (slot, value) in enumerate(zip(slots, saved)):
+    for i, (slot, value) in enumerate(zip(slots, saved, strict=True)):
         if value is None or tuple(value.shape) != tuple(slot.shape):
             raise ValueError(f"optimizer state {prefix}/{i} is missing or has the wrong shape")
-    for slot, value in zip(slots, saved):
+    for slot, value in zip(slots, saved, strict=True):
         slot.assign(value)
 
 
 def copy_weights(source: keras.Model, target: keras.Model) -> None:
     """Copy every weight of `source` into `target`, checking they are the same network first."""
     src, dst = source.weights, target.weights
-    if len(src) != len(dst) or any(tuple(a.shape) != tuple(b.shape) for a, b in zip(src, dst)):
+    if len(src) != len(dst) or any(tuple(a.shape) != tuple(b.shape) for a, b in zip(src, dst, strict=True)):
         raise ValueError(f"model {source.name!r} does not fit the network {target.name!r}")
-    for a, b in zip(src, dst):
+    for a, b in zip(src, dst, strict=True):
         b.assign(a)
 
 

@@ -46,9 +46,10 @@ def preset(name: str, env: str | None) -> dict[str, Any]:
     """The tuned preset of agent `name` on env id `env`: {"hyperparameters", "timesteps", "result"}."""
     agent_class(name)
     entry = _presets(name).get(env or "", {})
-    return {"hyperparameters": dict(entry.get("hyperparameters", {})), **{
-        k: v for k, v in entry.items() if k != "hyperparameters"
-    }}
+    return {
+        "hyperparameters": dict(entry.get("hyperparameters", {})),
+        **{k: v for k, v in entry.items() if k != "hyperparameters"},
+    }
 
 
 def make_agent(name: str, env: gym.Env | str, *, seed: int | None = None, **overrides: Any) -> Agent:

@@ -151,6 +151,7 @@ def load_npz(path: Path, required: tuple[str, ...] = ()) -> dict[str, np.ndarray
 
 # ---- spaces -------------------------------------------------------------------------------------------
 
+
 def _num(x: float) -> float | str:
     return float(x) if np.isfinite(x) else ("inf" if x > 0 else "-inf")
 
@@ -191,6 +192,7 @@ def _describe(desc: dict[str, Any]) -> str:
 
 
 # ---- random-number streams ----------------------------------------------------------------------------
+
 
 def rng_state(rng: np.random.Generator) -> dict[str, Any]:
     return rng.bit_generator.state

@@ -28,7 +28,7 @@ class TabularActorCriticConfig:
     gamma: float = 0.99
     """Discount factor."""
     credit: Literal["plain", "inverse"] = "plain"
-    """"plain": p += beta delta; "inverse": p += beta delta (1 - pi(s,a)), smaller steps for likely actions."""
+    """"plain": p += beta delta; "inverse": p += beta delta (1 - pi(s,a)), smaller steps when likely."""
     trace_decay: float = 0.0
     """lambda of the eligibility traces of actor and critic; 0 is the one-step method."""
 

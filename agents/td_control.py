@@ -95,7 +95,9 @@ class TDControl(TabularAgent):
         eps = self.epsilon
         rng = self.predict_rng
         actions = [
-            int(rng.integers(self.n_actions)) if rng.random() < eps else self._greedy(self.q_table[s].tolist(), rng)
+            int(rng.integers(self.n_actions))
+            if rng.random() < eps
+            else self._greedy(self.q_table[s].tolist(), rng)
             for s in states
         ]
         return np.asarray(actions, np.int64) + self.action_space.start

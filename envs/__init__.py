@@ -1,0 +1,14 @@
+"""Environments of this project; importing the package registers `RobotMaze-v0` with gymnasium."""
+
+from __future__ import annotations
+
+import gymnasium
+
+from envs.robot_maze import DEFAULT_MAP, RobotMazeEnv
+from envs.solve import policy_evaluation, solve
+
+__all__ = ["DEFAULT_MAP", "RobotMazeEnv", "policy_evaluation", "solve"]
+
+# Guarded so a second import or importlib.reload does not re-register (gymnasium would warn).
+if "RobotMaze-v0" not in gymnasium.registry:
+    gymnasium.register(id="RobotMaze-v0", entry_point="envs.robot_maze:RobotMazeEnv", max_episode_steps=100)

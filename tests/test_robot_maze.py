@@ -1,0 +1,393 @@
+"""RobotMaze-v0 against the contract: API compliance, P vs step, encoding, rewards, solver, map validation."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import io
+import math
+import warnings
+from collections import Counter, deque
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.envs.toy_text.utils import categorical_sample
+from gymnasium.utils import seeding
+from gymnasium.utils.env_checker import check_env
+
+import envs
+from envs import DEFAULT_MAP, RobotMazeEnv, policy_evaluation, solve
+from envs.robot_maze import CELL_SIZE, COLOURS, ROBOT_COLOUR
+
+UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
+
+
+def reachable_states(env: RobotMazeEnv) -> list[int]:
+    """Every state reachable from the start through P (with any slip), in BFS order."""
+    seen, todo = {env.start_state}, deque([env.start_state])
+    while todo:
+        s = todo.popleft()
+        for a in range(4):
+            for _, s2, _, _ in env.P[s][a]:
+                if s2 not in seen:
+                    seen.add(s2)
+                    todo.append(s2)
+    return sorted(seen)
+
+
+def is_terminal_cell(env: RobotMazeEnv, s: int) -> bool:
+    row, col, _ = env.decode(s)
+    return env.desc[row][col] in "GM"
+
+
+def greedy_rollout(env: RobotMazeEnv, policy: np.ndarray, gamma: float) -> tuple[float, float, int]:
+    """(undiscounted return, discounted return, steps) of the greedy policy, run through step()."""
+    s, _ = env.reset(seed=0)
+    total, discounted = 0.0, 0.0
+    for t in range(100):
+        s, r, terminated, truncated, _ = env.step(int(policy[s]))
+        total += r
+        discounted += gamma**t * r
+        if terminated or truncated:
+            return total, discounted, t + 1
+    raise AssertionError("greedy policy did not finish within 100 steps")
+
+
+# --- gymnasium API ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("slip", [0.0, 0.3])
+def test_check_env_passes_without_warnings(slip: float) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make("RobotMaze-v0", slip=slip).unwrapped)
+        check_env(RobotMazeEnv(slip=slip), skip_render_check=True)
+
+
+def test_check_env_with_render_modes() -> None:
+    for mode in ("ansi", "rgb_array"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            check_env(gym.make("RobotMaze-v0", render_mode=mode).unwrapped)
+
+
+def test_render_ansi_text_is_stable() -> None:
+    env = gym.make("RobotMaze-v0", desc=["SP.", "#.G"], render_mode="ansi")
+    env.reset(seed=0)
+    with contextlib.redirect_stdout(io.StringIO()):  # not a tty: plain text, no colour codes
+        assert env.render() == "\nRP.\n#.G\n"
+        env.step(RIGHT)  # collect the power: it is then drawn as free
+        assert env.render() == "  (Right)\nSR.\n#.G\n"
+
+
+def test_render_rgb_array_draws_tiles_and_robot() -> None:
+    env = gym.make("RobotMaze-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    nrow, ncol = len(DEFAULT_MAP), len(DEFAULT_MAP[0])
+    assert frame.shape == (nrow * CELL_SIZE, ncol * CELL_SIZE, 3) and frame.dtype == np.uint8
+    centre = CELL_SIZE // 2
+    assert tuple(frame[centre, centre]) == ROBOT_COLOUR  # robot on S at (0, 0)
+    power = env.unwrapped.powers[0]
+    pixel = (power[0] * CELL_SIZE + centre, power[1] * CELL_SIZE + 3)
+    assert tuple(frame[pixel]) == COLOURS["P"]
+    u = env.unwrapped
+    u.s = u.encode(power[0], power[1] - 1, u.full_mask)
+    env.step(RIGHT)  # onto the first power: used up, drawn as free
+    assert tuple(env.render()[pixel]) == COLOURS["."]
+
+
+def test_human_render_mode_goes_through_gymnasium_wrapper() -> None:
+    with pytest.raises(ValueError, match="render_mode"):
+        RobotMazeEnv(render_mode="human")
+    with pytest.warns(UserWarning, match="HumanRendering"):
+        env = gym.make("RobotMaze-v0", render_mode="human")
+    assert isinstance(env, gym.wrappers.HumanRendering)
+    assert env.unwrapped.render_mode == "rgb_array"
+
+
+def test_registration_is_idempotent_and_kwargs_pass_through() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        importlib.reload(envs)
+        importlib.import_module("envs")
+    spec = gym.spec("RobotMaze-v0")
+    assert spec.max_episode_steps == 100 and spec.entry_point == "envs.robot_maze:RobotMazeEnv"
+    env = gym.make("RobotMaze-v0", desc=("S.G", "M.."), slip=0.25, render_mode="ansi")
+    assert env.unwrapped.desc == ["S.G", "M.."] and isinstance(env.unwrapped.desc, list)
+    assert env.unwrapped.slip == 0.25 and env.render_mode == "ansi"
+    assert gym.make("RobotMaze-v0").unwrapped.desc == DEFAULT_MAP
+
+
+# --- P against step --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("slip", [0.0, 0.3, 1.0])
+def test_P_is_a_distribution_and_terminal_cells_absorb(slip: float) -> None:
+    env = RobotMazeEnv(slip=slip)
+    assert len(env.P) == env.observation_space.n == env.n_cells * 2**3
+    for s in range(env.observation_space.n):
+        for a in range(4):
+            outcomes = env.P[s][a]
+            assert math.isclose(sum(p for p, *_ in outcomes), 1.0, abs_tol=1e-12)
+            if slip == 0.0:
+                assert len(outcomes) == 1 and outcomes[0][0] == 1.0
+            row, col, _ = env.decode(s)
+            if env.desc[row][col] in "GM#":
+                assert outcomes == [(1.0, s, 0.0, True)]
+
+
+def test_slip_sends_half_each_way_perpendicular() -> None:
+    # From (1,1) of an open 3x3 map, "up" with slip 0.3: up 0.7, left 0.15, right 0.15.
+    env = RobotMazeEnv(["S..", "...", "..G"], slip=0.3)
+    got = {env.decode(s2)[:2]: p for p, s2, _, _ in env.P[env.encode(1, 1, 0)][UP]}
+    assert got == pytest.approx({(0, 1): 0.7, (1, 0): 0.15, (1, 2): 0.15})
+
+
+def test_deterministic_step_matches_P_for_every_reachable_state() -> None:
+    env = RobotMazeEnv()
+    env.reset(seed=0)
+    for s in reachable_states(env):
+        if is_terminal_cell(env, s):
+            continue
+        for a in range(4):
+            env.s = s
+            s2, r, terminated, truncated, info = env.step(a)
+            assert [(info["prob"], s2, r, terminated)] == env.P[s][a] and truncated is False
+            assert type(s2) is int and type(r) is float
+
+
+def test_slippery_step_frequencies_match_P() -> None:
+    env = RobotMazeEnv(slip=0.3)
+    env.reset(seed=123)
+    n = 4000
+    # Start, beside a wall, beside a mine (bottom row), and beside a power.
+    for row, col in [(0, 0), (2, 2), (6, 2), (4, 5)]:
+        for a in range(4):
+            s = env.encode(row, col, env.full_mask)
+            expected = Counter()
+            for p, s2, r, t in env.P[s][a]:
+                expected[s2, r, t] += p
+            counts = Counter()
+            for _ in range(n):
+                env.s = s
+                s2, r, t, _, _ = env.step(a)
+                counts[s2, r, t] += 1
+            assert set(counts) <= set(expected)
+            for key, p in expected.items():
+                assert abs(counts[key] / n - p) < 0.03, (row, col, a, key)
+
+
+def test_same_seed_gives_same_trajectory() -> None:
+    def trajectory(seed: int) -> list[tuple]:
+        env = gym.make("RobotMaze-v0", slip=0.3)
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        out = []
+        for _ in range(300):
+            step = env.step(env.action_space.sample())
+            out.append(step[:4])
+            if step[2] or step[3]:
+                out.append(env.reset())
+        return out
+
+    assert trajectory(7) == trajectory(7)
+    assert trajectory(7) != trajectory(8)
+
+
+def test_sampling_matches_frozenlakes_categorical_sample() -> None:
+    # A reference sampler: gymnasium's own categorical_sample over P, one draw per reset (as FrozenLake).
+    env = RobotMazeEnv(slip=0.3)
+    rng, _ = seeding.np_random(5)
+    actions = np.random.default_rng(0).integers(0, 4, 3000).tolist()
+    env.reset(seed=5)
+    categorical_sample(env.initial_state_distrib, rng)
+    s = env.start_state
+    for a in actions:
+        p, s2, r, t = env.P[s][a][categorical_sample([o[0] for o in env.P[s][a]], rng)]
+        assert env.step(a) == (s2, r, t, False, {"prob": p})
+        s = s2
+        if t:
+            env.reset()
+            s = int(categorical_sample(env.initial_state_distrib, rng))
+
+
+# --- observation index and rewards -----------------------------------------------------------------
+
+
+def test_observation_index_and_power_bitmask() -> None:
+    # Powers in row-major order: bit 0 at (0,1), bit 1 at (0,3). n_cells = 8, so index = mask*8 + cell.
+    env = RobotMazeEnv(["SP.P", "#..G"])
+    assert env.observation_space.n == 8 * 4 and env.powers == [(0, 1), (0, 3)]
+    obs, info = env.reset(seed=0)
+    assert obs == 3 * 8 + 0 and info == {"prob": 1}  # both powers present: mask 0b11
+    steps = [
+        (RIGHT, 2 * 8 + 1, 1.0),  # collect bit 0 at (0,1): mask 0b10
+        (LEFT, 2 * 8 + 0, -1.0),  # back on S
+        (RIGHT, 2 * 8 + 1, -1.0),  # the used power now counts as free
+        (RIGHT, 2 * 8 + 2, -1.0),
+        (RIGHT, 0 * 8 + 3, 1.0),  # collect bit 1 at (0,3): mask 0
+    ]
+    for action, index, reward in steps:
+        obs, r, terminated, truncated, _ = env.step(action)
+        assert (obs, r, terminated, truncated) == (index, reward, False, False)
+    assert env.decode(obs) == (0, 3, 0) and env.encode(0, 3, 0) == obs
+    assert env.step(DOWN)[:3] == (0 * 8 + 7, 100.0, True)
+
+
+def test_step_rewards() -> None:
+    env = RobotMazeEnv(["#S.", "MG."])
+    start = env.reset(seed=0)[0]
+    assert env.step(LEFT)[:3] == (start, -1.0, False)  # into a wall: stays, -1
+    assert env.step(UP)[:3] == (start, -1.0, False)  # off the grid: stays, -1
+    assert env.step(DOWN)[1:3] == (100.0, True)  # goal
+    env.reset()
+    assert env.step(RIGHT)[1:3] == (-1.0, False)
+    assert env.step(DOWN)[1:3] == (-1.0, False)
+    obs, r, terminated, _, _ = env.step(LEFT)
+    assert env.decode(obs)[:2] == (1, 1) and (r, terminated) == (100.0, True)
+    env2 = RobotMazeEnv(["S.", "MG"])
+    env2.reset(seed=0)
+    assert env2.step(DOWN)[1:3] == (-100.0, True)  # mine
+
+
+def test_time_limit_truncates_at_100_steps() -> None:
+    env = gym.make("RobotMaze-v0")
+    env.reset(seed=0)
+    for t in range(1, 101):
+        _, r, terminated, truncated, _ = env.step(UP)  # S is in the top row: bump forever
+        assert r == -1.0 and not terminated
+        assert truncated == (t == 100)
+
+
+# --- solver ----------------------------------------------------------------------------------------
+
+
+def test_solve_takes_a_power_detour_when_it_pays() -> None:
+    # S . G     Direct: R, R -> -1 + 0.99*100 = 98.0.
+    # P P .     Detour: D, R (two powers), then R, U or U, R: +1 + 0.99*1 - 0.99**2 + 0.99**3*100
+    #                   = 1 + 0.99 - 0.9801 + 97.0299 = 98.0398; undiscounted 1 + 1 - 1 + 100 = 101.
+    env = RobotMazeEnv(["S.G", "PP."])
+    v, q, policy = solve(env, gamma=0.99)
+    assert v.dtype == q.dtype == np.float64 and policy.dtype == np.int64
+    assert v.shape == (env.observation_space.n,) and q.shape == (env.observation_space.n, 4)
+    assert q[env.start_state, RIGHT] == pytest.approx(98.0, abs=1e-8)
+    assert v[env.start_state] == pytest.approx(98.0398, abs=1e-8)
+    assert policy[env.start_state] == DOWN
+    total, discounted, steps = greedy_rollout(env, policy, 0.99)
+    assert (total, steps) == (101.0, 4) and discounted == pytest.approx(98.0398, abs=1e-8)
+
+
+def test_policy_evaluation_in_slippery_corridor() -> None:
+    # 1x4 corridor S..G with slip 0.5: a sideways slip goes off the grid and leaves the robot in place,
+    # so each of the 3 cells takes a geometric number of steps with mean 1/0.5 = 2: 6 steps expected,
+    # all -1 but the last (+100). Undiscounted: 100 - (6 - 1) = 95.
+    # Discounted (gamma 0.9) one cell from G: V1 = 0.5*100 + 0.5*(-1 + 0.9*V1) -> V1 = 49.5/0.55 = 90.
+    env = RobotMazeEnv(["S..G"], slip=0.5)
+    _, _, policy = solve(env, gamma=0.99)
+    assert policy[env.start_state] == RIGHT
+    assert policy_evaluation(env, policy, gamma=1.0)[env.start_state] == pytest.approx(95.0, abs=1e-8)
+    assert policy_evaluation(env, policy, gamma=0.9)[env.encode(0, 2, 0)] == pytest.approx(90.0, abs=1e-8)
+    # The same through sampled episodes.
+    env.reset(seed=1)
+    returns = []
+    for _ in range(2000):
+        s, _ = env.reset()
+        total, done = 0.0, False
+        while not done:
+            s, r, done, _, _ = env.step(int(policy[s]))
+            total += r
+        returns.append(total)
+    assert np.mean(returns) == pytest.approx(95.0, abs=0.4)
+
+
+def test_default_map_optimum_collects_the_powers() -> None:
+    # Optimal at slip 0: top row, right column, a two-step jog: 14 steps over all three powers:
+    # 10 * (-1) + 3 * (+1) + 100 = 93, against 11 * (-1) + 100 = 89 for the 12-step route past the mines.
+    env = RobotMazeEnv()
+    _, _, policy = solve(env, gamma=0.99)
+    total, _, steps = greedy_rollout(env, policy, 0.99)
+    assert (total, steps) == (93.0, 14)
+    s = env.reset(seed=0)[0]
+    for _ in range(steps):
+        s = env.step(int(policy[s]))[0]
+    assert env.decode(s)[2] == 0  # every power collected
+    slippery = RobotMazeEnv(slip=0.2)
+    _, _, pi = solve(slippery, gamma=0.99)
+    assert 80.0 < policy_evaluation(slippery, pi, gamma=1.0)[slippery.start_state] < 93.0
+
+
+def test_solve_works_on_frozenlake() -> None:
+    # Non-slippery 4x4: the goal is 6 steps away and pays 1 on arrival: V(start) = 0.9**5.
+    v, _, _ = solve(gym.make("FrozenLake-v1", is_slippery=False), gamma=0.9)
+    assert v[0] == pytest.approx(0.9**5, abs=1e-9)
+
+
+def test_terminated_outcomes_do_not_bootstrap() -> None:
+    # State 1 loops on itself with reward 1: V1 = 1 / (1 - 0.9) = 10. State 0 pays 1 and terminates
+    # "into" state 1, which must not add 0.9 * V1: V0 = 1.
+    table = {0: {0: [(1.0, 1, 1.0, True)]}, 1: {0: [(1.0, 1, 1.0, False)]}}
+    fake = SimpleNamespace(
+        P=table, observation_space=gym.spaces.Discrete(2), action_space=gym.spaces.Discrete(1)
+    )
+    v, _, policy = solve(fake, gamma=0.9)
+    np.testing.assert_allclose(v, [1.0, 10.0], atol=1e-8)
+    np.testing.assert_allclose(policy_evaluation(fake, policy, gamma=0.9), [1.0, 10.0], atol=1e-8)
+
+
+def test_policy_evaluation_accepts_action_probabilities() -> None:
+    env = RobotMazeEnv(["S..G"], slip=0.5)
+    _, _, policy = solve(env)
+    one_hot = np.eye(4)[policy]
+    np.testing.assert_allclose(policy_evaluation(env, one_hot), policy_evaluation(env, policy))
+    with pytest.raises(ValueError, match="shape"):
+        policy_evaluation(env, policy[:3])
+
+
+# --- bad maps and arguments ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("desc", "words"),
+    [
+        pytest.param("S.G", "list of strings", id="a-string-not-a-list"),
+        pytest.param(["S.G", 3], "list of strings", id="a-row-not-a-string"),
+        pytest.param([], "empty", id="no-rows"),
+        pytest.param([""], "empty", id="empty-row"),
+        pytest.param(["S.G", ".x."], "unknown character 'x' in map at row 1, col 1", id="unknown-char"),
+        pytest.param(["S.G", ".."], "ragged", id="ragged-rows"),
+        pytest.param(["..G", "..."], "no start", id="no-start"),
+        pytest.param(["S.G", "..S"], "several start", id="several-starts"),
+        pytest.param(["S..", "..."], "no goal", id="no-goal"),
+        pytest.param(["S.M.G"], "reachable", id="goal-behind-a-mine"),
+        pytest.param(["S#G", ".#."], "reachable", id="goal-walled-off"),
+        pytest.param(["SPPPPPPPPPPPG"], "at most 10 powers", id="eleven-powers"),
+    ],
+)
+def test_bad_map_raises_value_error(desc, words: str) -> None:
+    with pytest.raises(ValueError, match=words):
+        RobotMazeEnv(desc)
+    with pytest.raises(ValueError, match=words):
+        gym.make("RobotMaze-v0", desc=desc)
+
+
+def test_ten_powers_and_mine_beside_the_path_are_fine() -> None:
+    env = RobotMazeEnv(["SPPPPPPPPPPG", "MMMMMMMMMMM."])
+    assert env.observation_space.n == 24 * 2**10
+
+
+@pytest.mark.parametrize("slip", [-0.1, 1.5, float("nan"), "0.3", None])
+def test_bad_slip_raises_value_error(slip) -> None:
+    with pytest.raises(ValueError, match="slip"):
+        RobotMazeEnv(slip=slip)
+
+
+def test_bad_render_mode_and_action_raise_value_error() -> None:
+    with pytest.raises(ValueError, match="render_mode"):
+        RobotMazeEnv(render_mode="video")
+    env = RobotMazeEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(4)

@@ -1,0 +1,166 @@
+"""Saves are atomic and loads check before they trust (tabular agents here; deep agents in their tests)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from agents import QLearning, load_agent, saving
+
+MAZE = "RobotMaze-v0"
+
+
+def test_a_failed_save_leaves_the_previous_one_intact(tmp_path, monkeypatch) -> None:
+    path = tmp_path / "s"
+    agent = QLearning(MAZE, seed=0).learn(100)
+    agent.save(path)
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+
+    def boom(folder) -> None:
+        (folder / "tables.npz").write_bytes(b"half")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(agent, "_save", boom)
+    agent.learn(100)
+    with pytest.raises(OSError, match="disk full"):
+        agent.save(path)
+    assert {p.name: p.read_bytes() for p in path.iterdir()} == before
+    assert [p.name for p in tmp_path.iterdir()] == ["s"], "the temporary folder was not cleaned up"
+
+
+def test_saving_again_replaces_the_save(tmp_path) -> None:
+    agent = QLearning(MAZE, seed=0).learn(100)
+    agent.save(tmp_path / "s")
+    agent.learn(100)
+    agent.save(tmp_path / "s")
+    assert QLearning.load(tmp_path / "s").num_timesteps == 200
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
+
+
+def test_a_save_interrupted_between_renames_is_still_found(tmp_path) -> None:
+    """Without renameat2 the old save is renamed aside first; a kill right then leaves it at .s.old."""
+    QLearning(MAZE, seed=0).learn(100).save(tmp_path / "s")
+    os.rename(tmp_path / "s", tmp_path / ".s.old")
+    assert load_agent(tmp_path / "s").num_timesteps == 100
+
+
+def test_saving_onto_a_file_is_refused(tmp_path) -> None:
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(ValueError, match="not a directory"):
+        QLearning(MAZE).save(tmp_path / "f")
+
+
+@pytest.fixture
+def save(tmp_path):
+    path = tmp_path / "s"
+    QLearning(MAZE, seed=0).learn(300).save(path)
+    return path
+
+
+def test_missing_folder(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_agent(tmp_path / "nothing")
+
+
+def test_folder_without_config(tmp_path) -> None:
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="config.json is missing"):
+        load_agent(tmp_path / "empty")
+
+
+def test_corrupt_config(save) -> None:
+    (save / "config.json").write_text("{not json")
+    with pytest.raises(ValueError, match="config.json is not valid JSON"):
+        load_agent(save)
+
+
+def test_unknown_class(save) -> None:
+    config = json.loads((save / "config.json").read_text())
+    (save / "config.json").write_text(json.dumps({**config, "class": "os.system"}))
+    with pytest.raises(ValueError, match="'os.system', which is not built in"):
+        load_agent(save)
+
+
+def test_incompatible_format(save) -> None:
+    config = json.loads((save / "config.json").read_text())
+    (save / "config.json").write_text(json.dumps({**config, "format": 99, "version": "9.0.0"}))
+    with pytest.raises(ValueError, match="format 99 by keras-actor-critic 9.0.0"):
+        load_agent(save)
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "missing"])
+def test_corrupt_tables(save, damage: str) -> None:
+    tables = save / "tables.npz"
+    if damage == "truncate":
+        tables.write_bytes(tables.read_bytes()[:40])
+    elif damage == "garbage":
+        tables.write_bytes(os.urandom(2000))
+    else:
+        tables.unlink()
+    with pytest.raises(ValueError, match="tables.npz"):
+        load_agent(save)
+
+
+def test_an_array_holding_objects_is_refused_not_unpickled(save) -> None:
+    np.savez(save / "tables.npz", q_table=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(ValueError, match="tables.npz"):
+        load_agent(save)
+
+
+def test_wrong_table_shape(save) -> None:
+    np.savez(save / "tables.npz", q_table=np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="q_table has shape"):
+        load_agent(save)
+
+
+def test_spaces_round_trip_with_infinite_bounds() -> None:
+    import gymnasium as gym
+
+    space = gym.make("CartPole-v1").observation_space
+    desc = json.loads(json.dumps(saving.space_to_json(space), allow_nan=False))
+    saving.check_space_fits("observation", desc, space)
+    with pytest.raises(ValueError, match=r"Box\(shape=\(4,\)\).*Discrete\(3\)"):
+        saving.check_space_fits("observation", desc, gym.spaces.Discrete(3))
+
+
+KILL_LOOP = textwrap.dedent(
+    """
+    import sys
+    from agents import QLearning
+    agent = QLearning("RobotMaze-v0", seed=0)
+    print("ready", flush=True)
+    while True:
+        agent.learn(200)
+        agent.save(sys.argv[1])
+    """
+)
+
+
+def test_sigkill_at_random_moments_never_leaves_a_broken_save(tmp_path) -> None:
+    """Kill a train-and-save loop 12 times at random moments; every time the save loads."""
+    path = tmp_path / "s"
+    rng = np.random.default_rng(0)
+    steps = []
+    for _ in range(12):
+        proc = subprocess.Popen(
+            [sys.executable, "-c", KILL_LOOP, str(path)], stdout=subprocess.PIPE, text=True
+        )
+        assert proc.stdout.readline().strip() == "ready"
+        deadline = time.monotonic() + 10
+        while not (path / "config.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        time.sleep(float(rng.uniform(0.0, 0.3)))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        agent = load_agent(path)
+        assert agent.num_timesteps % 200 == 0 and agent.num_timesteps > 0
+        steps.append(agent.num_timesteps)
+    assert len(set(steps)) > 1, "the kills all landed at the same point: the test saw nothing"
