@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ class TabularAgent(Agent):
 
     tables: tuple[str, ...] = ()
     """Attribute names of the arrays saved in tables.npz."""
+    _env_seeded = False
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
@@ -40,14 +42,20 @@ class TabularAgent(Agent):
         return int(self.action_space.n)
 
     def _start_episode(self) -> int:
-        """Reset the env; the seed comes from the agent's stream so a loaded agent replays alike."""
+        """Reset the env, seeding it from the agent's stream the first time (and after a load)."""
         self._episode_return = 0.0
         self._episode_length = 0
-        obs, _ = self.env.reset(seed=self._reset_seed())
+        seed = None if self._env_seeded else self._reset_seed()
+        self._env_seeded = True
+        obs, _ = self.env.reset(seed=seed)
         return int(obs) - self.observation_space.start
 
     def _end_step(self, reward: float, done: bool) -> list[tuple[float, int]]:
         """Count the step; when the episode ended, report it and forget the episode in progress."""
+        if not math.isfinite(reward):
+            raise FloatingPointError(
+                f"the env returned a non-finite reward {reward} at step {self.num_timesteps}"
+            )
         self.num_timesteps += 1
         self._episode_return += reward
         self._episode_length += 1

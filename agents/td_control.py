@@ -83,8 +83,8 @@ class TDControl(TabularAgent):
         a2 = self._behaviour(s2) if self.on_policy and not terminated else None
         c = self.config
         target = reward if terminated else reward + c.gamma * self._bootstrap(s2, a2)
-        q = self.q_table
-        q[s, a] += c.learning_rate * (target - q[s, a])
+        row = self.q_table[s]  # a view: one numpy index instead of three on this hot path
+        row[a] += c.learning_rate * (target - row[a])
         self._obs, self._next_action = s2, a2
         return self._end_step(reward, terminated or truncated)
 
@@ -107,7 +107,7 @@ class QLearning(TDControl):
     """Off-policy TD control: learns the greedy policy's values while acting epsilon-greedily."""
 
     def _bootstrap(self, s2: int, a2: int | None) -> float:
-        return float(self.q_table[s2].max())
+        return max(self.q_table[s2].tolist())  # faster than ndarray.max() on a handful of actions
 
 
 class Sarsa(TDControl):
@@ -116,7 +116,7 @@ class Sarsa(TDControl):
     on_policy = True
 
     def _bootstrap(self, s2: int, a2: int | None) -> float:
-        return float(self.q_table[s2, a2])
+        return float(self.q_table[s2][a2])
 
 
 class ExpectedSarsa(TDControl):
