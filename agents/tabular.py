@@ -50,12 +50,18 @@ class TabularAgent(Agent):
         obs, _ = self.env.reset(seed=seed)
         return int(obs) - self.observation_space.start
 
-    def _end_step(self, reward: float, done: bool) -> list[tuple[float, int]]:
-        """Count the step; when the episode ended, report it and forget the episode in progress."""
+    def _env_step(self, a: int) -> tuple[int, float, bool, bool]:
+        """Step the env with action index `a`; a non-finite reward is refused before it reaches a table."""
+        obs, reward, terminated, truncated, _ = self.env.step(a + self.action_space.start)
+        reward = float(reward)
         if not math.isfinite(reward):
             raise FloatingPointError(
                 f"the env returned a non-finite reward {reward} at step {self.num_timesteps}"
             )
+        return int(obs) - self.observation_space.start, reward, bool(terminated), bool(truncated)
+
+    def _end_step(self, reward: float, done: bool) -> list[tuple[float, int]]:
+        """Count the step; when the episode ended, report it and forget the episode in progress."""
         self.num_timesteps += 1
         self._episode_return += reward
         self._episode_length += 1

@@ -78,9 +78,7 @@ class TabularActorCritic(TabularAgent):
         s = self._obs
         pi = self.policy(s)
         a = draw(pi, self.rng.random())
-        obs, reward, terminated, truncated, _ = self.env.step(a + self.action_space.start)
-        s2 = int(obs) - self.observation_space.start
-        reward = float(reward)
+        s2, reward, terminated, truncated = self._env_step(a)
         delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
         credit = 1.0 if c.credit == "plain" else 1.0 - pi[a]
         if c.trace_decay > 0:

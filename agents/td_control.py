@@ -77,9 +77,7 @@ class TDControl(TabularAgent):
             self._next_action = None
         s = self._obs
         a = self._next_action if self._next_action is not None else self._behaviour(s)
-        obs, reward, terminated, truncated, _ = self.env.step(a + self.action_space.start)
-        s2 = int(obs) - self.observation_space.start
-        reward = float(reward)
+        s2, reward, terminated, truncated = self._env_step(a)
         a2 = self._behaviour(s2) if self.on_policy and not terminated else None
         c = self.config
         target = reward if terminated else reward + c.gamma * self._bootstrap(s2, a2)

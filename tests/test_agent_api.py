@@ -159,3 +159,26 @@ def test_load_remakes_the_env_of_the_save_with_its_map(tmp_path) -> None:
     QLearning(gym.make(MAZE, desc=desc), seed=0).learn(500).save(tmp_path / "s")
     loaded = load_agent(tmp_path / "s")
     assert loaded.env.unwrapped.desc == desc
+
+
+class _NaNRewardEnv(gym.Env):
+    """A one-state env whose third step pays NaN: a broken env must stop training, not poison the table."""
+
+    observation_space = gym.spaces.Discrete(1)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return 0, {}
+
+    def step(self, action):
+        self.t += 1
+        return 0, float("nan") if self.t == 3 else 1.0, False, False, {}
+
+
+def test_a_non_finite_reward_stops_training_naming_the_step() -> None:
+    agent = QLearning(_NaNRewardEnv(), seed=0)
+    with pytest.raises(FloatingPointError, match="non-finite reward nan at step 2"):
+        agent.learn(10)
+    assert np.isfinite(agent.q_table).all()

@@ -41,6 +41,10 @@ def maze_optimum() -> float:
         ("expected-sarsa", {}),
         ("tabular-actor-critic", {"credit": "plain"}),
         ("tabular-actor-critic", {"credit": "inverse"}),
+        (
+            "tabular-actor-critic",
+            {"trace_decay": 0.8, "actor_learning_rate": 0.1, "critic_learning_rate": 0.1},
+        ),
     ],
 )
 def test_reaches_the_exact_optimum_of_the_default_maze(
