@@ -1,0 +1,206 @@
+"""Many runs at once: seeds and grids, a local process pool or Ray, and statistics that do not flatter.
+
+Each run is an ordinary single run in a fresh worker process, so a run's result does not depend on the
+backend or on which other runs shared the pool. Aggregates follow Agarwal et al. (2021), "Deep RL at the
+edge of the statistical precipice": the interquartile mean and a bootstrap 95% confidence interval
+alongside mean and median.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import socket
+import traceback
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from typing import Any
+from urllib.parse import urlparse
+
+import numpy as np
+
+# ---- what to run ----------------------------------------------------------------------------------------
+
+
+def parse_seeds(text: str) -> list[int]:
+    """ "0-4" -> [0, 1, 2, 3, 4]; "1,3,7" -> [1, 3, 7]; the two mixed: "0-2,9"."""
+    seeds: list[int] = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        try:
+            if "-" in part[1:]:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                seeds.extend(range(lo, hi + 1))
+            else:
+                seeds.append(int(part))
+        except ValueError:
+            raise ValueError(f"--seeds {text!r}: use a range such as 0-4 or a list such as 1,3,7") from None
+    if not seeds:
+        raise ValueError(f"--seeds {text!r} names no seed")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds {text!r} names a seed twice")
+    return seeds
+
+
+def parse_grid(items: Sequence[str]) -> list[dict[str, str]]:
+    """["lr=0.1,0.5", "gamma=0.9,0.99"] -> the product, one dict of KEY -> value text per grid point."""
+    axes: list[tuple[str, list[str]]] = []
+    for item in items:
+        key, sep, values = item.partition("=")
+        options = [v.strip() for v in values.split(",") if v.strip()]
+        if not sep or not key.strip() or not options:
+            raise ValueError(f"--grid {item!r}: use KEY=V1,V2,...")
+        if key.strip() in dict(axes):
+            raise ValueError(f"--grid names {key.strip()!r} twice")
+        axes.append((key.strip(), options))
+    return [
+        dict(zip([k for k, _ in axes], combo, strict=True))
+        for combo in itertools.product(*[v for _, v in axes])
+    ]
+
+
+def point_name(point: dict[str, str]) -> str:
+    """The folder of a grid point: "lr=0.1,gamma=0.9" (empty for the no-grid case)."""
+    return ",".join(f"{k}={v}" for k, v in point.items())
+
+
+# ---- statistics -----------------------------------------------------------------------------------------
+
+
+def iqm(values: Sequence[float]) -> float:
+    """Interquartile mean: the mean once the lowest and highest quarter (int(n/4) values each) are dropped.
+
+    This is scipy.stats.trim_mean(values, 0.25), the estimator rliable reports.
+    """
+    x = np.sort(np.asarray(values, dtype=np.float64))
+    if len(x) == 0:
+        raise ValueError("iqm of no values")
+    k = int(0.25 * len(x))
+    return float(x[k : len(x) - k].mean())
+
+
+def bootstrap_ci(
+    values: Sequence[float],
+    statistic: Callable[[np.ndarray], float] = iqm,
+    n_resamples: int = 2000,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile bootstrap 95% interval of `statistic`; resampling is seeded so a summary is repeatable."""
+    x = np.asarray(values, dtype=np.float64)
+    if len(x) == 1:
+        return float(x[0]), float(x[0])
+    rng = np.random.default_rng(seed)
+    samples = x[rng.integers(len(x), size=(n_resamples, len(x)))]
+    stats = np.array([statistic(s) for s in samples])
+    low, high = np.percentile(stats, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def aggregate(values: Sequence[float]) -> dict[str, float]:
+    """mean, median, iqm and the bootstrap 95% interval of the IQM over runs."""
+    x = np.asarray(values, dtype=np.float64)
+    low, high = bootstrap_ci(x)
+    return {
+        "n": len(x),
+        "mean": float(x.mean()),
+        "median": float(np.median(x)),
+        "iqm": iqm(x),
+        "ci95_low": low,
+        "ci95_high": high,
+    }
+
+
+# ---- where the runs go ----------------------------------------------------------------------------------
+
+
+def _guarded(fn: Callable[..., dict[str, Any]], job: dict[str, Any]) -> dict[str, Any]:
+    """Run one job; a failure becomes a result naming the error, so it cannot sink the others."""
+    os.environ.setdefault("TF_NUM_INTRAOP_THREADS", "1")  # the same in every backend: same floats
+    os.environ.setdefault("TF_NUM_INTEROP_THREADS", "1")
+    try:
+        return {"ok": True, **fn(**job)}
+    except Exception as e:  # reported with the run's seed by the caller, never raised
+        last = traceback.format_exception_only(type(e), e)[-1].strip()
+        return {"ok": False, "error": last}
+
+
+def check_ray_address(address: str, timeout: float = 3.0) -> None:
+    """Fail fast and clearly when the cluster is not there, instead of waiting on Ray's own retries."""
+    parsed = urlparse(address if "://" in address else f"ray://{address}")
+    if parsed.hostname is None or parsed.port is None:
+        raise ValueError(f"--ray-address {address!r}: use HOST:PORT or ray://HOST:PORT")
+    try:
+        with socket.create_connection((parsed.hostname, parsed.port), timeout=timeout):
+            pass
+    except OSError as e:
+        raise ConnectionError(f"cannot reach a Ray cluster at {address}: {e.strerror or e}") from None
+
+
+def run_many(
+    fn: Callable[..., dict[str, Any]],
+    jobs: list[dict[str, Any]],
+    backend: str = "local",
+    workers: int | None = None,
+    ray_address: str | None = None,
+    on_done: Callable[[int, dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run `fn(**job)` for every job; results in job order, each with "ok" and either fn's dict or "error".
+
+    `fn` must be importable by name (a module-level function) so that spawned workers and Ray find it.
+    """
+    if backend == "local":
+        return _run_local(fn, jobs, workers or os.cpu_count() or 1, on_done)
+    if backend == "ray":
+        return _run_ray(fn, jobs, ray_address, on_done)
+    raise ValueError(f"unknown backend {backend!r}; choose local or ray")
+
+
+def _run_local(fn, jobs, workers, on_done) -> list[dict[str, Any]]:
+    results: list[dict[str, Any] | None] = [None] * len(jobs)
+    # spawn, not fork: TensorFlow's threads do not survive a fork.
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(_guarded, fn, job): i for i, job in enumerate(jobs)}
+        for future in as_completed(futures):
+            i = futures[future]
+            try:
+                results[i] = future.result()
+            except Exception as e:  # the worker process itself died
+                results[i] = {"ok": False, "error": f"worker died: {type(e).__name__}: {e}"}
+            if on_done is not None:
+                on_done(i, results[i])
+    return results  # type: ignore[return-value]
+
+
+def _run_ray(fn, jobs, address, on_done) -> list[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError(
+            "--backend ray needs Ray: pip install -e \".[ray]\" (or pip install 'ray>=2.9')"
+        ) from None
+    if address:
+        check_ray_address(address)
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(_guarded)
+        refs = [remote.remote(fn, job) for job in jobs]
+        index = {ref: i for i, ref in enumerate(refs)}
+        results: list[dict[str, Any] | None] = [None] * len(jobs)
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            i = index[done[0]]
+            try:
+                results[i] = ray.get(done[0])
+            except Exception as e:  # the task's worker died
+                results[i] = {"ok": False, "error": f"ray task failed: {type(e).__name__}: {e}"}
+            if on_done is not None:
+                on_done(i, results[i])
+        return results  # type: ignore[return-value]
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,62 @@
+"""The pure parts of many-seed runs: parsing seeds and grids, and the aggregate statistics by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.sweep import aggregate, bootstrap_ci, iqm, parse_grid, parse_seeds, point_name
+
+
+def test_parse_seeds() -> None:
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert parse_seeds("1,3,7") == [1, 3, 7]
+    assert parse_seeds("0-2, 9") == [0, 1, 2, 9]
+    for bad in ("", "a", "4-1", "1,1", "0-"):
+        with pytest.raises(ValueError, match="--seeds"):
+            parse_seeds(bad)
+
+
+def test_parse_grid_is_the_product() -> None:
+    grid = parse_grid(["learning_rate=0.1,0.5", "gamma=0.9,0.99"])
+    assert grid == [
+        {"learning_rate": "0.1", "gamma": "0.9"},
+        {"learning_rate": "0.1", "gamma": "0.99"},
+        {"learning_rate": "0.5", "gamma": "0.9"},
+        {"learning_rate": "0.5", "gamma": "0.99"},
+    ]
+    assert point_name(grid[1]) == "learning_rate=0.1,gamma=0.99"
+    assert parse_grid([]) == [{}]
+    for bad in (["lr"], ["=1"], ["lr="], ["lr=1", "lr=2"]):
+        with pytest.raises(ValueError, match="--grid"):
+            parse_grid(bad)
+
+
+def test_iqm_by_hand() -> None:
+    # n = 8: drop int(8/4) = 2 from each end -> mean of 3, 4, 5, 6 = 4.5
+    assert iqm([8, 1, 7, 2, 6, 3, 5, 4]) == 4.5
+    # n = 5: drop 1 from each end -> mean of 2, 3, 4 = 3 (the outlier 100 is gone)
+    assert iqm([100, 2, 3, 4, 1]) == 3.0
+    # n = 3: int(0.75) = 0, nothing dropped
+    assert iqm([1, 2, 6]) == 3.0
+
+
+def test_aggregate_by_hand() -> None:
+    agg = aggregate([1.0, 2.0, 3.0, 4.0, 100.0])
+    assert agg["n"] == 5
+    assert agg["mean"] == 22.0
+    assert agg["median"] == 3.0
+    assert agg["iqm"] == 3.0
+    assert agg["ci95_low"] <= agg["iqm"] <= agg["ci95_high"]
+
+
+def test_bootstrap_interval_is_repeatable_and_shrinks_with_more_runs() -> None:
+    rng = np.random.default_rng(0)
+    few, many = rng.normal(size=5), rng.normal(size=200)
+    assert bootstrap_ci(few) == bootstrap_ci(few)
+    width_few = np.subtract(*bootstrap_ci(few)[::-1])
+    width_many = np.subtract(*bootstrap_ci(many)[::-1])
+    assert 0 < width_many < width_few
+    assert bootstrap_ci([7.0]) == (7.0, 7.0)
+    # identical values: no spread at all
+    assert bootstrap_ci([2.0, 2.0, 2.0, 2.0]) == (2.0, 2.0)
