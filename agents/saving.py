@@ -104,18 +104,40 @@ def _old_sibling(path: Path) -> Path:
 
 
 def resolve_save(path: str | os.PathLike) -> Path:
-    """The folder to read: `path`, or the `.old` sibling left by a save that was killed mid-swap."""
+    """The save folder to read at `path`.
+
+    `path` itself; or the `.old` sibling left by a save killed mid-swap; or, for a train.py run folder,
+    the newer of its `model/` and `checkpoint/` saves (by step count; a tie goes to `model/`).
+    """
     path = Path(path)
+    direct = _save_at(path)
+    if direct is not None:
+        return direct
+    if not path.exists():
+        raise FileNotFoundError(f"no save at {path}: the folder does not exist")
+    if not path.is_dir():
+        raise ValueError(f"no save at {path}: it is not a folder")
+    found = []
+    for name in ("model", "checkpoint"):
+        save = _save_at(path / name)
+        if save is not None:
+            try:
+                steps = int(read_json(save / "config.json").get("num_timesteps", -1))
+            except (ValueError, TypeError):
+                continue
+            found.append((steps, name == "model", save))
+    if found:
+        return max(found)[2]
+    raise ValueError(f"no save at {path}: config.json is missing (nor is there a model/ or checkpoint/ save)")
+
+
+def _save_at(path: Path) -> Path | None:
     if (path / "config.json").is_file():
         return path
     old = _old_sibling(path)
     if not path.exists() and (old / "config.json").is_file():
         return old
-    if not path.exists():
-        raise FileNotFoundError(f"no save at {path}: the folder does not exist")
-    if not path.is_dir():
-        raise ValueError(f"no save at {path}: it is not a folder")
-    raise ValueError(f"no save at {path}: config.json is missing")
+    return None
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:

@@ -204,3 +204,56 @@ def _run_ray(fn, jobs, address, on_done) -> list[dict[str, Any]]:
     finally:
         if started:
             ray.shutdown()
+
+
+# ---- the summary of a sweep -----------------------------------------------------------------------------
+
+
+def summarise(runs: list[dict[str, Any]], points: list[dict[str, str]]) -> dict[str, Any]:
+    """Per-run rows and, per grid point, the aggregate of the final evaluation means of its runs that worked.
+
+    `runs[i]` carries "seed", "point" (the grid point's dict) and the run's result or its "error".
+    """
+    rows = [
+        {
+            "seed": r["seed"],
+            **({"point": r["point"]} if r["point"] else {}),
+            "ok": r["ok"],
+            **(
+                {k: r[k] for k in ("mean_return", "std_return", "num_timesteps", "train_seconds", "out")}
+                if r["ok"]
+                else {"error": r["error"]}
+            ),
+        }
+        for r in runs
+    ]
+    per_point = []
+    for point in points:
+        means = [r["mean_return"] for r in rows if r["ok"] and r.get("point", {}) == point]
+        per_point.append(
+            {"point": point, "name": point_name(point), "aggregate": aggregate(means) if means else None}
+        )
+    summary: dict[str, Any] = {"seeds": rows}
+    if points == [{}]:
+        summary["aggregate"] = per_point[0]["aggregate"]
+    else:
+        summary["aggregate"] = {p["name"]: p["aggregate"] for p in per_point}
+        summary["points"] = per_point
+    return summary
+
+
+def table(summary: dict[str, Any]) -> str:
+    """The aggregate as a text table, one line per grid point."""
+    aggregates = summary["aggregate"]
+    if not isinstance(aggregates, dict) or "mean" in aggregates or aggregates is None:
+        aggregates = {"": aggregates}
+    lines = [f"{'grid point':<32} {'runs':>4} {'mean':>9} {'median':>9} {'IQM':>9}   95% CI of IQM"]
+    for name, agg in aggregates.items():
+        if agg is None:
+            lines.append(f"{name or '(all seeds)':<32} {0:>4}   every run failed")
+            continue
+        lines.append(
+            f"{name or '(all seeds)':<32} {agg['n']:>4} {agg['mean']:>9.2f} {agg['median']:>9.2f} "
+            f"{agg['iqm']:>9.2f}   [{agg['ci95_low']:.2f}, {agg['ci95_high']:.2f}]"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,93 @@
+"""The library pieces behind train.py's run folder: Monitor's metrics.csv and the figures of agents.plots."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from PIL import Image
+
+import envs
+from agents import QLearning, TabularActorCritic
+from agents.monitor import COLUMNS, Monitor
+from agents.plots import _maze_states, episode_gif, learning_curve, policy_map, running_mean, state_values
+
+
+def test_running_mean_matches_the_definition() -> None:
+    x = np.random.default_rng(0).normal(size=50)
+    expected = [x[max(0, i - 9) : i + 1].mean() for i in range(50)]
+    np.testing.assert_allclose(running_mean(x, 10), expected)
+
+
+def test_maze_states_are_reachable_and_keep_the_most_powers() -> None:
+    maze = gym.make("RobotMaze-v0").unwrapped
+    cells, states = _maze_states(maze)
+    assert len(cells) == sum(ch not in "#GM" for row in maze.desc for ch in row)
+    decoded = [maze.decode(int(s)) for s in states]
+    assert [(r, c) for r, c, _ in decoded] == cells
+    masks = {(r, c): m for r, c, m in decoded}
+    assert masks[0, 0] == maze.full_mask  # the start: every power present
+    assert masks[0, 3] == maze.full_mask & ~1  # the first power's cell, just after collecting it
+    assert masks[0, 4] == maze.full_mask & ~1  # past it along the top row, it is gone
+    assert masks[6, 0] == maze.full_mask  # down the left column no power is on the way
+
+
+def test_state_values_read_what_each_agent_learns() -> None:
+    env = gym.make("RobotMaze-v0")
+    q = QLearning(env, seed=0)
+    q.q_table = np.random.default_rng(1).normal(size=q.q_table.shape)
+    states = np.arange(10)
+    np.testing.assert_array_equal(state_values(q, states), q.q_table[:10].max(axis=1))
+    ac = TabularActorCritic(env, seed=0)
+    ac.values = np.random.default_rng(2).normal(size=ac.values.shape)
+    np.testing.assert_array_equal(state_values(ac, states), ac.values[:10])
+
+
+def test_policy_map_of_the_exact_solution(tmp_path: Path) -> None:
+    env = gym.make("RobotMaze-v0")
+    agent = QLearning(env, seed=0)
+    _, agent.q_table, _ = envs.solve(env.unwrapped, gamma=0.99)
+    policy_map(agent, env, tmp_path / "policy.png")
+    with Image.open(tmp_path / "policy.png") as image:
+        assert image.format == "PNG" and image.size[0] > 300
+
+
+def test_monitor_rows_and_learning_curve(tmp_path: Path) -> None:
+    agent = QLearning("FrozenLake-v1", seed=0)
+    with Monitor(tmp_path, agent, tensorboard=False) as monitor:
+        agent.learn(300, callback=monitor)
+        monitor.log_eval(agent, [0.0, 1.0])
+    with Monitor(tmp_path, agent, tensorboard=False) as monitor:  # a second session appends
+        agent.learn(200, callback=monitor)
+    with (tmp_path / "metrics.csv").open(newline="") as f:
+        reader = csv.DictReader(f)
+        assert tuple(reader.fieldnames) == COLUMNS
+        rows = list(reader)
+    train = [r for r in rows if r["kind"] == "train"]
+    assert [float(r["return"]) for r in train] == agent.episode_returns
+    assert [int(r["length"]) for r in train] == agent.episode_lengths
+    assert next(r for r in rows if r["kind"] == "eval")["eval_mean"] == "0.5"
+    learning_curve(tmp_path / "metrics.csv", tmp_path / "curve.png", threshold=0.7)
+    with Image.open(tmp_path / "curve.png") as image:
+        assert image.format == "PNG"
+
+
+def test_monitor_drops_rows_past_the_agent_it_resumes(tmp_path: Path) -> None:
+    agent = QLearning("FrozenLake-v1", seed=0)
+    agent.learn(100)
+    agent.save(tmp_path / "save")
+    with Monitor(tmp_path, agent, tensorboard=False) as monitor:
+        agent.learn(400, callback=monitor)
+    older = QLearning.load(tmp_path / "save")
+    Monitor(tmp_path, older, tensorboard=False).close()
+    with (tmp_path / "metrics.csv").open(newline="") as f:
+        assert all(int(r["step"]) <= 100 for r in csv.DictReader(f))
+
+
+def test_episode_gif_needs_rgb_frames(tmp_path: Path) -> None:
+    agent = QLearning("RobotMaze-v0", seed=0)
+    with pytest.raises(ValueError, match="rgb_array"):
+        episode_gif(agent, gym.make("RobotMaze-v0", render_mode="ansi"), tmp_path / "x.gif")
