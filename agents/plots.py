@@ -120,43 +120,39 @@ def state_values(agent: Agent, states: np.ndarray) -> np.ndarray:
     )
 
 
-def _maze_states(maze: Any) -> tuple[list[tuple[int, int]], np.ndarray]:
-    """The free cells and, for each, the state to show it in: the one that keeps the most powers present.
+def _maze_states(agent: Agent, maze: Any) -> tuple[list[tuple[int, int]], np.ndarray]:
+    """The free cells and, for each, the state to show it in.
 
-    Only states the robot can reach from the start count (a breadth-first search over `P`): cells before
-    the first power are shown with every power present, a power cell just after collecting it, and a cell
-    the robot can only reach by collecting some powers with all the others still there.
+    Cells on the greedy route from the start (its most likely outcome at each step) are shown in the state
+    the route passes them in, so the route reads as the agent walks it; every other cell with all powers
+    still present (a power cell just after its own power is collected, as the robot stands on it then).
     """
-    best: dict[int, int] = {}  # cell index -> state
-    seen, todo = {maze.start_state}, [maze.start_state]
-    while todo:
-        s = todo.pop()
-        mask, cell = divmod(s, maze.n_cells)
-        if cell not in best or _rank(mask) > _rank(best[cell] // maze.n_cells):
-            best[cell] = s
-        for outcomes in maze.P[s].values():
-            for _, s2, _, terminated in outcomes:
-                if not terminated and s2 not in seen:
-                    seen.add(s2)
-                    todo.append(s2)
+    on_route: dict[int, int] = {}
+    s, seen = maze.start_state, set()
+    while s not in seen:
+        seen.add(s)
+        on_route.setdefault(s % maze.n_cells, s)
+        _, s, _, terminated = max(maze.P[s][int(agent.predict(s))], key=lambda outcome: outcome[0])
+        if terminated:
+            break
     cells, states = [], []
     for r, line in enumerate(maze.desc):
         for c, ch in enumerate(line):
+            if ch in "#GM":
+                continue
             cell = r * maze.ncol + c
-            if ch not in "#GM":
-                cells.append((r, c))
-                states.append(best.get(cell, maze.full_mask * maze.n_cells + cell))
+            mask = maze.full_mask
+            if ch == "P":
+                mask &= ~(1 << maze.powers.index((r, c)))
+            cells.append((r, c))
+            states.append(on_route.get(cell, mask * maze.n_cells + cell))
     return cells, np.asarray(states, np.int64)
-
-
-def _rank(mask: int) -> tuple[int, int]:
-    return bin(mask).count("1"), mask
 
 
 def policy_map(agent: Agent, env: Any, out: str | os.PathLike, *, title: str = "") -> Path:
     """RobotMaze's map, each free cell coloured by the agent's state value, its greedy action an arrow."""
     maze = env.unwrapped
-    cells, states = _maze_states(maze)
+    cells, states = _maze_states(agent, maze)
     values = state_values(agent, states)
     actions = np.asarray(agent.predict(states, deterministic=True)).reshape(-1)
     nrow, ncol = maze.nrow, maze.ncol
