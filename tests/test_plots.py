@@ -22,17 +22,22 @@ def test_running_mean_matches_the_definition() -> None:
     np.testing.assert_allclose(running_mean(x, 10), expected)
 
 
-def test_maze_states_are_reachable_and_keep_the_most_powers() -> None:
-    maze = gym.make("RobotMaze-v0").unwrapped
-    cells, states = _maze_states(maze)
+def test_maze_states_follow_the_greedy_route_and_keep_all_powers_elsewhere() -> None:
+    env = gym.make("RobotMaze-v0")
+    maze = env.unwrapped
+    agent = QLearning(env, seed=0)
+    _, agent.q_table, _ = envs.solve(maze, gamma=0.99)  # the optimal route: RRRRRR DD L DD R DD
+    cells, states = _maze_states(agent, maze)
     assert len(cells) == sum(ch not in "#GM" for row in maze.desc for ch in row)
     decoded = [maze.decode(int(s)) for s in states]
     assert [(r, c) for r, c, _ in decoded] == cells
     masks = {(r, c): m for r, c, m in decoded}
-    assert masks[0, 0] == maze.full_mask  # the start: every power present
-    assert masks[0, 3] == maze.full_mask & ~1  # the first power's cell, just after collecting it
-    assert masks[0, 4] == maze.full_mask & ~1  # past it along the top row, it is gone
-    assert masks[6, 0] == maze.full_mask  # down the left column no power is on the way
+    assert maze.powers == [(0, 3), (2, 5), (4, 6)]  # bits 0, 1, 2
+    assert masks[0, 0] == 0b111  # the start: every power present
+    assert masks[0, 3] == masks[0, 4] == 0b110  # on the route, just after the first power
+    assert masks[2, 5] == masks[3, 5] == masks[4, 5] == 0b100
+    assert masks[4, 6] == masks[5, 6] == 0b000
+    assert masks[6, 0] == masks[2, 2] == 0b111  # off the route: all powers still present
 
 
 def test_state_values_read_what_each_agent_learns() -> None:
