@@ -1,0 +1,87 @@
+"""Experience replay: a preallocated numpy ring buffer, cheap to fill one transition at a time."""
+
+from __future__ import annotations
+
+import numpy as np
+
+FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated")
+"""The arrays of a buffer, in the order `sample` returns them."""
+
+
+class ReplayBuffer:
+    """The last `capacity` transitions (s, a, r, s', terminated); the oldest is overwritten first.
+
+    Arrays are allocated once, so adding a transition is a few element writes and sampling is one
+    fancy-indexing gather per array. `terminated` is stored as 0/1 float32, ready for the target formula.
+    """
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype) -> None:
+        if capacity <= 0:
+            raise ValueError(f"capacity must be positive, got {capacity}")
+        self.capacity = int(capacity)
+        self.obs = np.zeros((self.capacity, *obs_shape), obs_dtype)
+        self.next_obs = np.zeros_like(self.obs)
+        self.actions = np.zeros(self.capacity, np.int32)
+        self.rewards = np.zeros(self.capacity, np.float32)
+        self.terminated = np.zeros(self.capacity, np.float32)
+        self.pos = 0
+        """Where the next transition goes."""
+        self.size = 0
+        """How many transitions the buffer holds (at most capacity)."""
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(
+        self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray, terminated: bool
+    ) -> None:
+        i = self.pos
+        self.obs[i] = obs
+        self.actions[i] = action
+        self.rewards[i] = reward
+        self.next_obs[i] = next_obs
+        self.terminated[i] = terminated
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample_indices(self, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+        """Uniform indices of held transitions, with replacement, drawn from the caller's stream."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        return rng.integers(0, self.size, size=shape)
+
+    def gather(self, indices: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The transitions at `indices` (any shape), one array per field in FIELDS order."""
+        return tuple(getattr(self, name)[indices] for name in FIELDS)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        return self.gather(self.sample_indices((batch_size,), rng))
+
+    # ---- saving -------------------------------------------------------------------------------------
+    def state(self) -> dict[str, np.ndarray]:
+        """The held transitions (only the filled part) and the write position, as arrays for an .npz."""
+        held = {name: getattr(self, name)[: self.size] for name in FIELDS}
+        return {**held, "pos": np.asarray(self.pos, np.int64), "size": np.asarray(self.size, np.int64)}
+
+    def set_state(self, arrays: dict[str, np.ndarray]) -> None:
+        """Restore `state()`'s arrays, checking every shape and dtype kind against this buffer first."""
+        missing = [k for k in (*FIELDS, "pos", "size") if k not in arrays]
+        if missing:
+            raise ValueError(f"replay buffer state lacks {missing[0]!r}")
+        size, pos = int(arrays["size"]), int(arrays["pos"])
+        if not (
+            0 <= size <= self.capacity and 0 <= pos < self.capacity and (size == self.capacity or pos == size)
+        ):
+            raise ValueError(
+                f"replay buffer state has size {size}, pos {pos}, which do not fit capacity {self.capacity}"
+            )
+        for name in FIELDS:
+            mine, value = getattr(self, name), arrays[name]
+            if value.shape != (size, *mine.shape[1:]) or value.dtype.kind != mine.dtype.kind:
+                raise ValueError(
+                    f"replay buffer {name} has shape {value.shape} ({value.dtype}), "
+                    f"expected {(size, *mine.shape[1:])} ({mine.dtype})"
+                )
+        for name in FIELDS:
+            getattr(self, name)[:size] = arrays[name]
+        self.size, self.pos = size, pos
