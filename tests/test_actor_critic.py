@@ -1,0 +1,258 @@
+"""ActorCritic: learning, saving, the numpy actor, continuous actions, episode boundaries, tracing."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import keras
+import numpy as np
+import pytest
+import tensorflow as tf
+
+import envs  # registers RobotMaze-v0; solve, policy_evaluation
+from agents import evaluate, load_agent, make_agent
+from agents.actor_critic import ActorCritic
+from agents.optim import apply_fused
+
+
+class Counter(gym.Env):
+    """obs = [episode number, step]; odd episodes terminate after 3 steps, even ones are truncated after 5."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self) -> None:
+        self.episode = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episode += 1
+        self.t = 0
+        return np.array([self.episode, 0], np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        odd = self.episode % 2 == 1
+        terminated, truncated = odd and self.t == 3, (not odd) and self.t == 5
+        return np.array([self.episode, self.t], np.float32), 1.0, terminated, truncated, {}
+
+
+class NaNReward(Counter):
+    def step(self, action):
+        obs, _, terminated, truncated, info = super().step(action)
+        return obs, (np.nan if self.t == 2 else 1.0), terminated, truncated, info
+
+
+class LayerNormActor(ActorCritic):
+    """A subclass with its own actor: relu, one layer, and a LayerNormalization unknown to the numpy pass."""
+
+    def build_actor(self) -> keras.Model:
+        inputs, x = self.observation_input()
+        x = keras.layers.Dense(32, activation="relu")(x)
+        x = keras.layers.LayerNormalization()(x)
+        return keras.Model(inputs, keras.layers.Dense(int(self.action_space.n), name="logits")(x))
+
+
+def same_weights(a: keras.Model, b: keras.Model) -> bool:
+    return all(np.array_equal(x, y) for x, y in zip(a.get_weights(), b.get_weights(), strict=True))
+
+
+def cartpole_observations(n: int = 64) -> np.ndarray:
+    return np.random.default_rng(0).uniform(-0.5, 0.5, (n, 4)).astype(np.float32)
+
+
+def test_cartpole_preset_learns_quickly():
+    agent = make_agent("actor-critic", "CartPole-v1", seed=0)
+    assert np.mean(evaluate(agent, "CartPole-v1", 5, seed=0)) < 100  # the untrained policy
+    best = 0.0
+    while agent.num_timesteps < 20_000 and best <= 150:
+        agent.learn(2_000)
+        if np.mean(agent.episode_returns[-10:]) > 150:
+            best = np.mean(evaluate(agent, "CartPole-v1", 5, seed=0))
+    assert best > 150
+
+
+def test_no_retracing_and_the_numpy_actor_matches_keras(tmp_path):
+    agent = ActorCritic("CartPole-v1", seed=1, n_envs=4, n_steps=5)
+    agent.learn(400)
+    agent.save(tmp_path / "a")
+    agent.predict(cartpole_observations(3))
+    agent.learn(400)
+    assert agent._update.experimental_get_tracing_count() == 1
+    obs = cartpole_observations()
+    np.testing.assert_allclose(agent._policy(obs), agent.actor(obs).numpy(), rtol=1e-5, atol=1e-6)
+    loaded = ActorCritic.load(tmp_path / "a")
+    loaded.learn(400)
+    assert loaded._update.experimental_get_tracing_count() == 1
+    assert np.isfinite(list(loaded.train_metrics().values())).all()
+
+
+def test_same_seed_same_weights_and_learn_in_pieces():
+    a = ActorCritic("CartPole-v1", seed=3, n_envs=4, n_steps=5)
+    b = ActorCritic("CartPole-v1", seed=3, n_envs=4, n_steps=5)
+    a.learn(600)
+    b.learn(200)
+    b.learn(400)
+    assert same_weights(a.actor, b.actor) and same_weights(a.critic, b.critic)
+    assert a.episode_returns == b.episode_returns and a.num_timesteps == b.num_timesteps == 600
+    c = ActorCritic("CartPole-v1", seed=4, n_envs=4, n_steps=5, learning_rate_decay_steps=800)
+    c.learn(600)
+    assert not same_weights(a.actor, c.actor)
+    np.testing.assert_allclose(
+        float(c.actor_optimizer.learning_rate), 7e-4 * (1 - 0.9 * 600 / 800), rtol=1e-5
+    )
+
+
+def test_save_round_trip_and_two_loads_trained_alike(tmp_path):
+    agent = ActorCritic("CartPole-v1", seed=5, n_envs=4, n_steps=5, optimizer="adam")
+    agent.learn(1000)
+    agent.save(tmp_path / "run")
+    assert {"actor.keras", "critic.keras", "optimizers.npz", "state.npz"} <= {
+        p.name for p in (tmp_path / "run").iterdir()
+    }
+    obs = cartpole_observations()
+    first, second = load_agent(tmp_path / "run"), ActorCritic.load(tmp_path / "run")
+    np.testing.assert_array_equal(first.predict(obs), agent.predict(obs))
+    np.testing.assert_array_equal(
+        first.predict(obs, deterministic=False), agent.predict(obs, deterministic=False)
+    )
+    assert first.num_timesteps == 1000 and first.episode_returns == agent.episode_returns
+    first.learn(1000)
+    second.learn(1000)
+    assert same_weights(first.actor, second.actor) and same_weights(first.critic, second.critic)
+    assert first.episode_returns == second.episode_returns
+
+
+def test_saved_actor_loads_in_plain_keras_with_the_same_argmax(tmp_path):
+    for env_id, obs in (("CartPole-v1", cartpole_observations()), ("RobotMaze-v0", np.arange(392))):
+        agent = ActorCritic(env_id, seed=0, n_envs=2, n_steps=8)
+        agent.learn(400)
+        agent.save(tmp_path / env_id)
+        actor = keras.saving.load_model(tmp_path / env_id / "actor.keras", safe_mode=True)
+        np.testing.assert_array_equal(np.argmax(actor.predict(obs, verbose=0), axis=1), agent.predict(obs))
+        critic = keras.saving.load_model(tmp_path / env_id / "critic.keras", safe_mode=True)
+        assert critic.predict(obs, verbose=0).shape == (len(obs), 1)
+
+
+def test_subclass_with_its_own_actor_trains_saves_and_loads(tmp_path):
+    agent = LayerNormActor("CartPole-v1", seed=0, n_envs=4, n_steps=5)
+    assert agent._policy.ops is None  # not a chain the numpy pass knows: it runs the model traced instead
+    before = agent.actor.get_weights()
+    agent.learn(1000)
+    assert not all(np.array_equal(x, y) for x, y in zip(before, agent.actor.get_weights(), strict=True))
+    agent.save(tmp_path / "sub")
+    loaded = LayerNormActor.load(tmp_path / "sub")
+    assert isinstance(loaded, LayerNormActor)
+    assert any(isinstance(layer, keras.layers.LayerNormalization) for layer in loaded.actor.layers)
+    obs = cartpole_observations()
+    np.testing.assert_array_equal(loaded.predict(obs), agent.predict(obs))
+    loaded.learn(200)
+    with pytest.raises(ValueError, match="LayerNormActor"):
+        ActorCritic.load(tmp_path / "sub")
+
+
+def test_continuous_actions_stay_inside_the_bounds_and_obs_are_normalised(tmp_path):
+    agent = ActorCritic(
+        "Pendulum-v1", seed=0, n_envs=4, n_steps=5, log_std_init=1.5, normalize_observations=True
+    )
+    agent.learn(2000)
+    raw = agent.rollout.actions[: agent.rollout.t] if agent.rollout.t else agent.rollout.actions
+    assert np.abs(raw).max() > 2.0  # the Gaussian samples beyond the bounds...
+    obs = np.random.default_rng(0).uniform(-1, 1, (256, 3)).astype(np.float32) * [1, 1, 8]
+    actions = agent.predict(obs, deterministic=False)
+    assert (
+        actions.shape == (256, 1) and actions.min() >= -2.0 and actions.max() <= 2.0
+    )  # ...the env never does
+    assert agent.action_space.contains(agent.predict(obs[0]))
+    assert agent.obs_stats[0, 0] > 0 and abs(agent.obs_stats[1, 2]) < 8  # running statistics were collected
+    np.testing.assert_allclose(agent._policy(obs), agent.actor(obs).numpy(), rtol=1e-4, atol=1e-5)
+    agent.save(tmp_path / "pend")
+    actor = keras.saving.load_model(tmp_path / "pend" / "actor.keras", safe_mode=True)
+    np.testing.assert_allclose(
+        np.clip(actor.predict(obs, verbose=0), -2, 2), agent.predict(obs), rtol=1e-5, atol=1e-5
+    )
+    loaded = ActorCritic.load(tmp_path / "pend")
+    np.testing.assert_array_equal(loaded.obs_stats, agent.obs_stats)
+    np.testing.assert_array_equal(loaded.log_std.numpy(), agent.log_std.numpy())
+
+
+@pytest.mark.parametrize("vectorization", ["sync", "native"])
+def test_no_stored_transition_crosses_an_episode_boundary(vectorization):
+    if vectorization == "sync":
+        agent = ActorCritic(Counter(), seed=0, n_envs=2, n_steps=40)
+    else:
+        agent = ActorCritic(
+            gym.make("CartPole-v1", max_episode_steps=7), seed=0, n_envs=3, n_steps=40, vectorization="native"
+        )
+    agent.learn(agent.config.n_envs * 25)  # 25 rows of the rollout (more where steps are masked), no update
+    r = agent.rollout
+    n = r.t
+    assert 25 <= n < r.n_steps
+    obs, nxt, done, term, mask = r.obs[:n], r.next_obs[:n], r.done[:n], r.terminated[:n], r.mask[:n]
+    real = mask > 0
+    if vectorization == "sync":
+        assert real.all()
+        # s' is always the step after s in the same episode, the final state included.
+        np.testing.assert_array_equal(nxt[..., 0], obs[..., 0])
+        np.testing.assert_array_equal(nxt[..., 1], obs[..., 1] + 1)
+        # Truncations bootstrap from their true final observation, terminations do not bootstrap.
+        truncated = (done > 0) & (term == 0)
+        assert truncated.any() and (nxt[..., 1][truncated] == 5).all()
+        assert (term > 0).any() and (nxt[..., 1][term > 0] == 3).all()
+        odd = nxt[..., 0] % 2 == 1
+        assert ((done > 0) == ((odd & (nxt[..., 1] == 3)) | (~odd & (nxt[..., 1] == 5)))).all()
+    else:
+        # CartPole's own vector env resets on the step after an episode ends: that step is masked out.
+        assert (~real).any() and (done[:-1][real[:-1]] > 0).sum() == (~real[1:]).sum()
+        assert agent.num_timesteps == int(real.sum())
+        # Within an episode s'_t is s_{t+1}; a step that ended the episode holds its true final state.
+        linked = real[:-1] & (done[:-1] == 0)
+        np.testing.assert_array_equal(nxt[:-1][linked], obs[1:][linked])
+        ended = real[:-1] & (done[:-1] > 0)
+        np.testing.assert_array_equal(obs[1:][ended], nxt[:-1][ended])  # the reset step starts from it
+        assert agent.episode_lengths and max(agent.episode_lengths) <= 7
+
+
+def test_non_finite_rewards_are_refused_naming_the_step():
+    agent = ActorCritic(NaNReward(), seed=0, n_envs=2, n_steps=4)
+    with pytest.raises(FloatingPointError, match="reward from the env at step 2"):
+        agent.learn(8)
+
+
+def test_fused_optimizer_step_matches_keras():
+    for name in ("rmsprop", "adam"):
+        agent = ActorCritic("CartPole-v1", seed=0, optimizer=name, hidden=(8,))
+        variables = agent.critic.trainable_variables
+        grads = [tf.random.stateless_normal(v.shape, (1, i)) for i, v in enumerate(variables)]
+        reference = ActorCritic("CartPole-v1", seed=0, optimizer=name, hidden=(8,))
+        for _ in range(3):
+            apply_fused(agent.critic_optimizer, grads, variables, agent._scratch)
+            reference.critic_optimizer.apply_gradients(
+                zip(grads, reference.critic.trainable_variables, strict=True)
+            )
+        for a, b in zip(variables, reference.critic.trainable_variables, strict=True):
+            np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_bad_hyperparameters_and_spaces_are_refused():
+    with pytest.raises(TypeError, match="lerning_rate"):
+        ActorCritic("CartPole-v1", lerning_rate=0.1)
+    with pytest.raises(ValueError, match="n_steps"):
+        ActorCritic("CartPole-v1", n_steps=0)
+    env = gym.make("CartPole-v1")
+    env.action_space = gym.spaces.MultiDiscrete([2, 2])
+    with pytest.raises(ValueError, match="MultiDiscrete"):
+        ActorCritic(env)
+    with pytest.raises(ValueError, match="native"):
+        ActorCritic("Pendulum-v1", vectorization="native")
+
+
+def test_robot_maze_preset_finds_the_exact_optimum():
+    env = gym.make("RobotMaze-v0")
+    agent = make_agent("actor-critic", env, seed=0)
+    _, _, optimal = envs.solve(env, agent.config.gamma)
+    agent.learn(20_000)
+    greedy = agent.predict(np.arange(env.observation_space.n))
+    start = int(env.reset(seed=0)[0])
+    value = envs.policy_evaluation(env, greedy, agent.config.gamma)
+    best = envs.policy_evaluation(env, optimal, agent.config.gamma)
+    assert value[start] == pytest.approx(best[start], abs=1e-9)
