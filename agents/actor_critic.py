@@ -25,9 +25,9 @@ import tensorflow as tf
 from agents import config as cfg
 from agents import keras_utils, saving
 from agents.base import Agent
+from agents.numpy_forward import NumpyForward
 from agents.optim import apply_fused, make_optimizer, momentum_slots
 from agents.policies import (
-    NumpyForward,
     categorical_entropy,
     categorical_log_prob,
     gaussian_entropy,

@@ -13,7 +13,6 @@ network, since a Keras or tf.function call costs far more than a small MLP itsel
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from agents import config as cfg
 from agents import keras_utils, saving
 from agents.base import Agent
 from agents.buffers import ReplayBuffer
+from agents.numpy_forward import NumpyForward
 from agents.tabular import linear_schedule
 from agents.targets import dqn_targets
 
@@ -79,61 +79,6 @@ class DQNConfig:
             cfg.positive(name, max_grad_norm=self.max_grad_norm)
         if not self.hidden or any(u <= 0 for u in self.hidden):
             raise ValueError(f"{name}: hidden must be positive layer sizes, got {self.hidden}")
-
-
-_NUMPY_ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "linear": lambda x: x,
-    "relu": lambda x: np.maximum(x, 0.0),
-    "tanh": np.tanh,
-}
-
-
-def _one_hot(x: np.ndarray, n: int) -> np.ndarray:
-    out = np.zeros((x.shape[0], n), np.float32)
-    out[np.arange(x.shape[0]), x.astype(np.int64)] = 1.0
-    return out
-
-
-def numpy_forward(model: keras.Model) -> Callable[[np.ndarray], np.ndarray] | None:
-    """A numpy twin of a plain chain of layers (one-hot, Rescaling, Flatten, Dense), or None if not one.
-
-    The twin reads the model's variables when `refresh()` is called, so it stays in sync after training.
-    The caller checks it against the model on sample inputs: a graph with branches fails that check.
-    """
-    steps: list[Callable[[np.ndarray], np.ndarray]] = []
-    dense: list[tuple[keras.layers.Dense, list[np.ndarray]]] = []
-    for layer in model.layers:
-        if isinstance(layer, keras.layers.InputLayer):
-            continue
-        if isinstance(layer, keras.layers.Dense):
-            act = _NUMPY_ACTIVATIONS.get(keras.activations.serialize(layer.activation))
-            if act is None:
-                return None
-            params: list[np.ndarray] = []
-            dense.append((layer, params))
-            bias = layer.use_bias
-            steps.append(lambda x, p=params, f=act, b=bias: f(x @ p[0] + p[1] if b else x @ p[0]))
-        elif isinstance(layer, keras.layers.CategoryEncoding) and layer.output_mode == "one_hot":
-            steps.append(lambda x, n=layer.num_tokens: _one_hot(x, n))
-        elif isinstance(layer, keras.layers.Rescaling):
-            steps.append(lambda x, s=float(layer.scale), o=float(layer.offset): x * s + o)
-        elif isinstance(layer, keras.layers.Flatten):
-            steps.append(lambda x: x.reshape(x.shape[0], -1))
-        else:
-            return None
-
-    def forward(x: np.ndarray) -> np.ndarray:
-        for step in steps:
-            x = step(x)
-        return x
-
-    def refresh() -> None:
-        for layer, params in dense:
-            params[:] = [v.numpy() for v in layer.weights]
-
-    forward.refresh = refresh  # type: ignore[attr-defined]
-    refresh()
-    return forward
 
 
 class DQN(Agent):
@@ -203,28 +148,11 @@ class DQN(Agent):
         self._sync_target = tf.function(
             lambda: [t.assign(o) for o, t in zip(online.weights, target.weights, strict=True)]
         )
-        self._q_tf = tf.function(
-            lambda obs: online(obs, training=False),
-            input_signature=[tf.TensorSpec((None, *self._obs_shape), tf.as_dtype(self._obs_dtype))],
-        )
-        self._q_numpy = numpy_forward(online)
-        if self._q_numpy is not None and not self._numpy_twin_matches():
-            self._q_numpy = None
-
-    def _numpy_twin_matches(self) -> bool:
-        space = self.observation_space
-        if isinstance(space, gym.spaces.Discrete):
-            probe = (space.start + np.arange(min(int(space.n), 64))).astype(self._obs_dtype)
-        else:
-            probe = np.random.default_rng(0).normal(size=(16, *self._obs_shape)).astype(self._obs_dtype)
-        expected = self.q_network(probe, training=False).numpy()
-        return np.allclose(self._q_numpy(probe), expected, rtol=1e-4, atol=1e-5)
+        self._q_forward = NumpyForward(online)
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Q(s, .) of a batch of raw observations, by the fastest path that gives the network's output."""
-        if self._q_numpy is not None:
-            return self._q_numpy(obs)
-        return self._q_tf(obs).numpy()
+        return self._q_forward(obs)
 
     @property
     def epsilon(self) -> float:
@@ -260,8 +188,7 @@ class DQN(Agent):
         obs, actions, rewards, next_obs, terminated = self.replay_buffer.gather(indices)
         loss, norm = self._update_block(obs, actions, rewards, next_obs, terminated)
         keras_utils.check_finite(self.num_timesteps, loss=loss, weight_norm=norm)
-        if self._q_numpy is not None:
-            self._q_numpy.refresh()
+        self._q_forward.refresh()
         self._target_stale = True
 
     def _as_obs(self, obs: Any, what: str) -> np.ndarray:

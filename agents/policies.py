@@ -1,33 +1,17 @@
-"""The actor's policy heads (softmax over logits, Gaussian with a learned log std) and a numpy forward pass.
+"""The actor's policy heads: softmax over logits, and a Gaussian with a learned log std.
 
-Acting happens once per env step for a whole batch of envs; calling a Keras model (or even a tf.function)
-for a (8, 4) batch costs far more than the arithmetic, so the actor is replayed in numpy from a copy of its
-weights, refreshed after every update. The numpy pass covers the chains of built-in layers our networks
-use; any other architecture (a subclass's own `build_actor`) falls back to a traced TensorFlow call.
+Log-probabilities and entropies run inside the update's graph; sampling runs in numpy on the output of
+the actor's numpy twin (agents.numpy_forward), with the agent's own generator.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-from collections.abc import Callable
 
-import keras
 import numpy as np
 import tensorflow as tf
 
 LOG_2PI = math.log(2.0 * math.pi)
-
-_ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "linear": lambda x: x,
-    "tanh": np.tanh,
-    "relu": lambda x: np.maximum(x, 0.0),
-    "sigmoid": lambda x: 1.0 / (1.0 + np.exp(-x)),
-    "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
-    "softplus": lambda x: np.logaddexp(x, 0.0),
-    "silu": lambda x: x / (1.0 + np.exp(-x)),
-}
-
 
 # ---- policy math inside the graph -----------------------------------------------------------------------
 
@@ -66,79 +50,3 @@ def sample_categorical(logits: np.ndarray, rng: np.random.Generator) -> np.ndarr
 
 def sample_gaussian(mean: np.ndarray, log_std: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return mean + np.exp(log_std) * rng.standard_normal(mean.shape).astype(mean.dtype)
-
-
-class NumpyForward:
-    """A Keras model replayed in numpy: the same outputs, without TensorFlow's per-call overhead.
-
-    `ops` is None when the model is not a plain chain of the layers below; `__call__` then runs the model
-    through one traced tf.function instead (fixed input signature, so it is traced once).
-    """
-
-    def __init__(self, model: keras.Model) -> None:
-        self.model = model
-        self.weights = list(model.weights)
-        self.shapes = [tuple(w.shape) for w in self.weights]
-        self.sizes = [math.prod(s) for s in self.shapes]
-        self.arrays: list[np.ndarray] = [np.asarray(w.numpy()) for w in self.weights]
-        self.ops = self._chain(model)
-        if self.ops is None:
-            spec = model.inputs[0]
-            signature = [tf.TensorSpec((None, *spec.shape[1:]), spec.dtype)]
-            self._traced = tf.function(lambda x: model(x, training=False), input_signature=signature)
-
-    def _chain(self, model: keras.Model) -> list[tuple[str, keras.layers.Layer]] | None:
-        layers = model.layers
-        if len(model.inputs) != 1 or len(model.outputs) != 1 or model.outputs[0] is not layers[-1].output:
-            return None
-        ops = []
-        for prev, layer in itertools.pairwise(layers):
-            if layer.input is not prev.output:
-                return None
-            if isinstance(layer, keras.layers.Dense):
-                if layer.activation.__name__ not in _ACTIVATIONS:
-                    return None
-                ops.append(("dense", layer))
-            elif isinstance(layer, keras.layers.CategoryEncoding) and layer.output_mode == "one_hot":
-                ops.append(("one_hot", layer))
-            elif isinstance(layer, keras.layers.Rescaling):
-                ops.append(("rescale", layer))
-            elif isinstance(layer, keras.layers.Flatten):
-                ops.append(("flatten", layer))
-            elif isinstance(layer, keras.layers.BatchNormalization) and not (layer.center or layer.scale):
-                ops.append(("normalize", layer))
-            else:
-                return None
-        self._index = {id(w): i for i, w in enumerate(self.weights)}
-        return ops
-
-    def set_flat(self, flat: np.ndarray) -> None:
-        """Install weights from one flat vector laid out as `model.weights` (views, no copies)."""
-        arrays, start = [], 0
-        for shape, size in zip(self.shapes, self.sizes, strict=True):
-            arrays.append(flat[start : start + size].reshape(shape))
-            start += size
-        self.arrays = arrays
-
-    def _w(self, variable: keras.Variable) -> np.ndarray:
-        return self.arrays[self._index[id(variable)]]
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        if self.ops is None:
-            return self._traced(x).numpy()
-        for kind, layer in self.ops:
-            if kind == "dense":
-                x = x @ self._w(layer.kernel)
-                if layer.use_bias:
-                    x = x + self._w(layer.bias)
-                x = _ACTIVATIONS[layer.activation.__name__](x)
-            elif kind == "one_hot":
-                x = np.eye(layer.num_tokens, dtype=np.float32)[x.astype(np.int64)]
-            elif kind == "rescale":
-                x = x.astype(np.float32) * np.float32(layer.scale) + np.float32(layer.offset)
-            elif kind == "flatten":
-                x = x.reshape(len(x), -1)
-            else:
-                mean, var = self._w(layer.moving_mean), self._w(layer.moving_variance)
-                x = (x - mean) / np.sqrt(var + layer.epsilon)
-        return x

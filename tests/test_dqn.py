@@ -166,7 +166,7 @@ class LayerNormDQN(DQN):
 
 def test_subclass_with_its_own_network_trains_saves_and_loads(tmp_path):
     agent = LayerNormDQN("CartPole-v1", seed=6, **FAST).learn(500)
-    assert agent._q_numpy is None and int(agent.optimizer.iterations) > 0
+    assert not agent._q_forward.in_numpy and int(agent.optimizer.iterations) > 0
     agent.save(tmp_path / "custom")
     loaded = LayerNormDQN.load(tmp_path / "custom")
     assert type(loaded) is LayerNormDQN
@@ -184,7 +184,7 @@ def test_subclass_with_its_own_network_trains_saves_and_loads(tmp_path):
 def test_predict_greedy_and_epsilon_greedy_streams():
     agent = DQN("CartPole-v1", seed=7, **FAST).learn(300)
     obs = np.random.default_rng(2).normal(size=(6, 4)).astype(np.float32)
-    assert agent._q_numpy is not None  # the numpy twin acts, and after training it still is the network
+    assert agent._q_forward.in_numpy  # the numpy twin acts, and after training it still is the network
     np.testing.assert_allclose(agent.q_values(obs), agent.q_network(obs).numpy(), rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(agent.predict(obs), np.argmax(agent.q_network(obs).numpy(), axis=1))
     before = agent.rng.bit_generator.state
