@@ -85,15 +85,7 @@ def learning_curve(
         )
     if threshold is not None:
         ax.axhline(threshold, ls="--", color="tab:green", lw=1, label=f"solved ({threshold:g})")
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="best", fontsize=8, framealpha=0.9)
-    fig.tight_layout()
-    fig.savefig(out)
-    return Path(out)
+    return _save_curves(fig, ax, out, "return", title)
 
 
 def state_values(agent: Agent, states: np.ndarray) -> np.ndarray:
@@ -286,9 +278,16 @@ def sweep_curves(groups: dict[str, list[Path]], out: str | os.PathLike, *, title
         label = f"{name or 'all seeds'} ({len(curves)} seeds)"
         ax.plot(marks, ys.mean(axis=0), color=colour, lw=2, label=label)
         ax.fill_between(marks, band[:, 0], band[:, 1], color=colour, alpha=0.2)
+    return _save_curves(
+        fig, ax, out, "return (running mean of 20 episodes)", title or "mean over seeds, 95% band"
+    )
+
+
+def _save_curves(fig: Figure, ax: Any, out: str | os.PathLike, ylabel: str, title: str) -> Path:
+    """Axes labels, grid and legend of a returns-over-steps figure, then the PNG."""
     ax.set_xlabel("env steps")
-    ax.set_ylabel("return (running mean of 20 episodes)")
-    ax.set_title(title or "mean over seeds, 95% bootstrap band")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="best", fontsize=8, framealpha=0.9)

@@ -46,18 +46,8 @@ def solve(
     prob, nxt, rew, cont = _dense_model(env)
     expected_reward = (prob * rew).sum(-1)
     weight = gamma * prob * cont
-    v = np.zeros(prob.shape[0])
-    for _ in range(max_iter):
-        q = expected_reward + (weight * v[nxt]).sum(-1)
-        v_new = q.max(axis=1)
-        delta = np.max(np.abs(v_new - v))
-        v = v_new
-        if delta < tol:
-            break
-    else:
-        warnings.warn(
-            f"value iteration did not converge within {max_iter} sweeps", RuntimeWarning, stacklevel=2
-        )
+    sweep = lambda v: (expected_reward + (weight * v[nxt]).sum(-1)).max(axis=1)  # noqa: E731
+    v = _fixed_point(sweep, prob.shape[0], tol, max_iter, "value iteration")
     q = expected_reward + (weight * v[nxt]).sum(-1)
     return v, q, np.argmax(q, axis=1).astype(np.int64)
 
@@ -80,15 +70,18 @@ def policy_evaluation(
     pi = pi[:, :, None]
     expected_reward = (pi * prob * rew).sum(axis=(1, 2))
     weight = gamma * pi * prob * cont
+    sweep = lambda v: expected_reward + (weight * v[nxt]).sum(axis=(1, 2))  # noqa: E731
+    return _fixed_point(sweep, n_states, tol, max_iter, "policy evaluation")
+
+
+def _fixed_point(sweep: Any, n_states: int, tol: float, max_iter: int, what: str) -> np.ndarray:
+    """Apply a Bellman sweep from V = 0 until it moves V by less than `tol`; warn if it never does."""
     v = np.zeros(n_states)
     for _ in range(max_iter):
-        v_new = expected_reward + (weight * v[nxt]).sum(axis=(1, 2))
+        v_new = sweep(v)
         delta = np.max(np.abs(v_new - v))
         v = v_new
         if delta < tol:
-            break
-    else:
-        warnings.warn(
-            f"policy evaluation did not converge within {max_iter} sweeps", RuntimeWarning, stacklevel=2
-        )
+            return v
+    warnings.warn(f"{what} did not converge within {max_iter} sweeps", RuntimeWarning, stacklevel=3)
     return v
