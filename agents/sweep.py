@@ -9,16 +9,22 @@ alongside mean and median.
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import socket
+import sys
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
 
 import numpy as np
+
+from agents import plots
+from agents import runs as runs_mod
 
 # ---- what to run ----------------------------------------------------------------------------------------
 
@@ -257,3 +263,69 @@ def table(summary: dict[str, Any]) -> str:
             f"{agg['iqm']:>9.2f}   [{agg['ci95_low']:.2f}, {agg['ci95_high']:.2f}]"
         )
     return "\n".join(lines)
+
+
+# ---- many runs of train.py ------------------------------------------------------------------------------
+
+
+def run_sweep(
+    agent: str,
+    env: str,
+    *,
+    seeds: list[int],
+    grid: list[str],
+    backend: str = "local",
+    workers: int | None = None,
+    ray_address: str | None = None,
+    out: str | os.PathLike | None = None,
+    sets: list[str] | None = None,
+    verbose: bool = True,
+    **options: Any,
+) -> dict[str, Any]:
+    """Every seed (times every grid point) as an ordinary run of its own, then summary.json and a figure.
+
+    Runs go to OUT/seed_<s>/ or OUT/<key>=<value>/seed_<s>/; each is trained exactly as `run_one` with that
+    seed would train it. A run that fails is reported with its seed and error; the others finish.
+    """
+    runs_mod.check_env_id(env)
+    points = parse_grid(grid)
+    sets = list(sets or [])
+    for point in points:  # refuse a bad grid value now, not in one worker after the others have run
+        runs_mod.typed(agent, runs_mod.split_sets([*sets, *(f"{k}={v}" for k, v in point.items())])[0])
+    if workers is not None:
+        runs_mod.positive_count("--workers", workers)
+    out = Path(out) if out is not None else runs_mod.default_out(env, agent, "sweep")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise runs_mod.UsageError(f"{out} already exists and is not empty: choose a new --out")
+    jobs, runs = [], []
+    for point in points:
+        home = out / point_name(point) if point else out
+        for seed in seeds:
+            extra = [f"{k}={v}" for k, v in point.items()]
+            job = dict(agent=agent, env=env, seed=seed, out=str(home / f"seed_{seed}"), sets=[*sets, *extra])
+            jobs.append({**job, **options, "progress": False, "verbose": False})
+            runs.append({"seed": seed, "point": point})
+
+    def on_done(i: int, result: dict[str, Any]) -> None:
+        what = f"seed {runs[i]['seed']}" + (f" {point_name(runs[i]['point'])}" if runs[i]["point"] else "")
+        said = f"mean return {result['mean_return']:.2f}" if result["ok"] else f"FAILED: {result['error']}"
+        print(f"[{sum(r.get('ok') is not None for r in runs)}/{len(runs)}] {what}: {said}", file=sys.stderr)
+
+    def record(i: int, result: dict[str, Any]) -> None:
+        runs[i].update(result)
+        on_done(i, result)
+
+    out.mkdir(parents=True, exist_ok=True)
+    run_many(runs_mod.run_one, jobs, backend, workers, ray_address, on_done=record)
+    summary = {**summarise(runs, points), "out": str(out), "backend": backend}
+    summary["failed"] = sum(not r["ok"] for r in runs)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    groups = {
+        point_name(p): [Path(r["out"]) / "metrics.csv" for r in runs if r["ok"] and r["point"] == p]
+        for p in points
+    }
+    plots.sweep_curves(groups, out / "learning_curves.png", title=f"{agent} on {env}, {len(seeds)} seeds")
+    if verbose:
+        print(table(summary))
+        print(f"summary: {out / 'summary.json'}")
+    return summary
