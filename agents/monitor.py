@@ -153,17 +153,26 @@ class Monitor:
 
     # ---- metrics.csv ------------------------------------------------------------------------------
     def _open_csv(self, step: int) -> tuple[Any, csv.DictWriter]:
-        """Open for appending, keeping only rows up to `step` (the agent's state) from an earlier session."""
+        """Open for appending, keeping only whole rows up to `step` (the agent's state) from a session before.
+
+        A row past the loaded step (written after the last checkpoint of a killed run) or torn by a crash
+        (its last field missing) is dropped; the kept rows are written to a new file that replaces the old
+        one in one step, so a kill here loses nothing either.
+        """
         kept: list[dict[str, str]] = []
         if self.csv_path.is_file():
             with self.csv_path.open(newline="") as f:
-                kept = [row for row in csv.DictReader(f) if row.get("step") and int(row["step"]) <= step]
-        f = self.csv_path.open("w", newline="")
-        writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(kept)
-        f.flush()
-        return f, writer
+                kept = [row for row in csv.DictReader(f) if _whole(row) and int(row["step"]) <= step]
+        tmp = self.csv_path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(kept)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.csv_path)
+        f = self.csv_path.open("a", newline="")
+        return f, csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
 
     @property
     def seconds(self) -> float:
@@ -334,3 +343,12 @@ def learn_with_checks(
 def _next(step: int, every: int) -> float:
     """The next multiple of `every` after `step`; never, when `every` is 0."""
     return (step // every + 1) * every if every else float("inf")
+
+
+def _whole(row: dict[str, str | None]) -> bool:
+    """A metrics row that was written completely: its step parses and its last column is there."""
+    try:
+        int(row.get("step") or "")
+    except ValueError:
+        return False
+    return bool(row.get(COLUMNS[-1]))

@@ -141,15 +141,23 @@ class Rollout:
         self.t = t + 1
 
     def first_non_finite(self) -> tuple[str, int] | None:
-        """("observation" or "reward", row) of the first non-finite number the envs gave, else None."""
+        """("observation" or "reward", row) of the earliest non-finite number the envs gave, else None.
+
+        Row t of `rewards` and `next_obs` came from step t; `obs` only repeats them (or holds a reset's
+        observation), so it is looked at last.
+        """
         checks = [("reward", self.rewards)]
         if self.obs_dtype == np.float32:
-            checks += [("observation", self.obs), ("observation", self.next_obs)]
+            checks += [("observation", self.next_obs), ("observation", self.obs)]
+        found = []
         for what, array in checks:
-            if not np.isfinite(array).all():
-                rows = ~np.isfinite(array.reshape(self.n_steps, -1)).all(axis=1)
-                return what, int(np.argmax(rows))
-        return None
+            rows = ~np.isfinite(array.reshape(self.n_steps, -1)).all(axis=1)
+            if rows.any():
+                found.append((int(np.argmax(rows)), what))
+        if not found:
+            return None
+        row, what = min(found, key=lambda item: item[0])  # min keeps the first of equal rows
+        return what, row
 
     def tensors(self) -> tuple[np.ndarray, ...]:
         """The update's inputs: observations and actions flattened to (n_steps * n_envs, ...)."""

@@ -312,3 +312,16 @@ def test_bad_input_exits_2_with_one_line(bad_runs: dict, case: str, says: str) -
     assert len(lines) == 1 and lines[0].startswith("train.py: error: "), proc.stderr
     assert says in lines[0]
     assert "Traceback" not in proc.stderr and proc.stdout == ""
+
+
+def test_a_torn_metrics_row_is_dropped_on_resume(tmp_path: Path) -> None:
+    """A crash mid-write can leave half a row; resuming keeps only whole rows up to the loaded step."""
+    out = tmp_path / "run"
+    assert run(*MAZE, "--timesteps", "2000", "--out", str(out), "--no-progress", cwd=tmp_path).returncode == 0
+    whole = rows(out)
+    with (out / "metrics.csv").open("a") as f:
+        f.write("train,3")
+    assert run("--resume", str(out), "--timesteps", "500", "--no-progress", cwd=tmp_path).returncode == 0
+    after = rows(out)
+    assert after[: len(whole)] == whole
+    assert all(r["seconds"] for r in after) and len(after) > len(whole)
