@@ -204,11 +204,12 @@ class ActorCritic(Agent):
         self._update_graph: Any = None  # the concrete function, traced at the first update
 
     # ---- training -------------------------------------------------------------------------------------
-    def _update_step(
-        self, obs, next_obs, actions, rewards, terminated, done, mask, obs_stats, lr_scale
-    ) -> tf.Tensor:
+    def _update_step(self, obs_pair, actions, flags, extras) -> tf.Tensor:
         """One A2C update from a rollout; returns [losses..., actor weights..., log_std] as one vector."""
         c = self.config
+        obs, next_obs = obs_pair[0], obs_pair[1]
+        rewards, terminated, done, mask = flags[0], flags[1], flags[2], flags[3]
+        obs_stats, lr_scale = tf.reshape(extras[:-1], [2, -1]), extras[-1]
         self.actor_optimizer.learning_rate.assign(c.actor_learning_rate * lr_scale)
         self.critic_optimizer.learning_rate.assign(c.critic_learning_rate * lr_scale)
         for layer in self._norm_layers:
@@ -301,12 +302,12 @@ class ActorCritic(Agent):
             raise FloatingPointError(f"non-finite {what} from the env at step {at}: training stopped")
         if self._norm_layers:
             merge_moments(self.obs_stats, r.obs.reshape(-1, self.obs_stats.shape[1])[r.mask.reshape(-1) > 0])
-        stats = np.stack([self.obs_stats[1], self.obs_stats[2]]).astype(np.float32)
+        scale = self._learning_rate_scale()
+        extras = np.concatenate([self.obs_stats[1], self.obs_stats[2], [scale]]).astype(np.float32)
         if self._update_graph is None:
             self._update_graph = self._update.get_concrete_function()
         # Calling the concrete function with tensors skips tf.function's argument matching (~0.4 ms a call).
-        scale = np.float32(self._learning_rate_scale())
-        flat = self._update_graph(*(tf.constant(x) for x in (*r.tensors(), stats, scale))).numpy()
+        flat = self._update_graph(*(tf.constant(x) for x in (*r.tensors(), extras))).numpy()
         keras_utils.check_finite(self.num_timesteps, loss=flat[:3])
         self._losses = flat[:3]
         self._policy.set_flat(flat[3 : len(flat) - (0 if self._log_std is None else self._log_std.size)])

@@ -46,29 +46,43 @@ class NumpyForward:
             signature = [tf.TensorSpec((None, *spec.shape[1:]), spec.dtype)]
             self._traced = tf.function(lambda x: model(x, training=False), input_signature=signature)
 
-    def _chain(self, model: keras.Model) -> list[tuple[str, keras.layers.Layer]] | None:
+    def _chain(self, model: keras.Model) -> list[tuple] | None:
+        """The layers as ops with every weight resolved to its index in `arrays`, once.
+
+        Resolving here keeps Keras' attribute lookups (a `kernel` property costs microseconds) out of
+        `__call__`, which runs once per env step.
+        """
         layers = model.layers
         if len(model.inputs) != 1 or len(model.outputs) != 1 or model.outputs[0] is not layers[-1].output:
             return None
-        ops = []
+        index = {id(w): i for i, w in enumerate(self.weights)}
+        ops: list[tuple] = []
         for prev, layer in itertools.pairwise(layers):
             if layer.input is not prev.output:
                 return None
             if isinstance(layer, keras.layers.Dense):
-                if layer.activation.__name__ not in _ACTIVATIONS:
+                act = _ACTIVATIONS.get(layer.activation.__name__)
+                if act is None:
                     return None
-                ops.append(("dense", layer))
+                bias = index[id(layer.bias)] if layer.use_bias else None
+                ops.append(("dense", index[id(layer.kernel)], bias, act))
             elif isinstance(layer, keras.layers.CategoryEncoding) and layer.output_mode == "one_hot":
-                ops.append(("one_hot", layer))
+                ops.append(("one_hot", np.eye(layer.num_tokens, dtype=np.float32)))
             elif isinstance(layer, keras.layers.Rescaling):
-                ops.append(("rescale", layer))
+                ops.append(("rescale", np.float32(layer.scale), np.float32(layer.offset)))
             elif isinstance(layer, keras.layers.Flatten):
-                ops.append(("flatten", layer))
+                ops.append(("flatten",))
             elif isinstance(layer, keras.layers.BatchNormalization) and not (layer.center or layer.scale):
-                ops.append(("normalize", layer))
+                ops.append(
+                    (
+                        "normalize",
+                        index[id(layer.moving_mean)],
+                        index[id(layer.moving_variance)],
+                        layer.epsilon,
+                    )
+                )
             else:
                 return None
-        self._index = {id(w): i for i, w in enumerate(self.weights)}
         return ops
 
     def refresh(self) -> None:
@@ -88,25 +102,23 @@ class NumpyForward:
             start += size
         self.arrays = arrays
 
-    def _w(self, variable: keras.Variable) -> np.ndarray:
-        return self.arrays[self._index[id(variable)]]
-
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.ops is None:
             return self._traced(x).numpy()
-        for kind, layer in self.ops:
+        w = self.arrays
+        for op in self.ops:
+            kind = op[0]
             if kind == "dense":
-                x = x @ self._w(layer.kernel)
-                if layer.use_bias:
-                    x = x + self._w(layer.bias)
-                x = _ACTIVATIONS[layer.activation.__name__](x)
+                _, kernel, bias, act = op
+                x = x @ w[kernel] if bias is None else x @ w[kernel] + w[bias]
+                x = act(x)
             elif kind == "one_hot":
-                x = np.eye(layer.num_tokens, dtype=np.float32)[x.astype(np.int64)]
+                x = op[1][x.astype(np.int64)]
             elif kind == "rescale":
-                x = x.astype(np.float32) * np.float32(layer.scale) + np.float32(layer.offset)
+                x = x.astype(np.float32) * op[1] + op[2]
             elif kind == "flatten":
                 x = x.reshape(len(x), -1)
             else:
-                mean, var = self._w(layer.moving_mean), self._w(layer.moving_variance)
-                x = (x - mean) / np.sqrt(var + layer.epsilon)
+                _, mean, var, eps = op
+                x = (x - w[mean]) / np.sqrt(w[var] + eps)
         return x

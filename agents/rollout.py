@@ -119,10 +119,13 @@ class Rollout:
         else:
             self.action_shape, self.action_dtype = tuple(action_space.shape), np.float32
         grid = (n_steps, n_envs)
-        self.obs = np.zeros(grid + self.obs_shape, self.obs_dtype)
-        self.next_obs = np.zeros_like(self.obs)
+        # Views into two packed arrays, so an update passes 4 tensors rather than 9: every argument of a
+        # concrete function costs a conversion and a check per call (about 0.05 ms each here).
+        self.obs_pair = np.zeros((2, *grid, *self.obs_shape), self.obs_dtype)
+        self.obs, self.next_obs = self.obs_pair
         self.actions = np.zeros(grid + self.action_shape, self.action_dtype)
-        self.rewards, self.terminated, self.done, self.mask = (np.zeros(grid, np.float32) for _ in range(4))
+        self.flags = np.zeros((4, *grid), np.float32)
+        self.rewards, self.terminated, self.done, self.mask = self.flags
         self.t = 0
 
     @property
@@ -160,29 +163,22 @@ class Rollout:
         return what, row
 
     def tensors(self) -> tuple[np.ndarray, ...]:
-        """The update's inputs: observations and actions flattened to (n_steps * n_envs, ...)."""
+        """The update's inputs: (obs, next_obs) and actions flattened to n_steps * n_envs rows; the flags."""
         batch = self.n_steps * self.n_envs
         return (
-            self.obs.reshape((batch, *self.obs_shape)),
-            self.next_obs.reshape((batch, *self.obs_shape)),
+            self.obs_pair.reshape((2, batch, *self.obs_shape)),
             self.actions.reshape((batch, *self.action_shape)),
-            self.rewards,
-            self.terminated,
-            self.done,
-            self.mask,
+            self.flags,
         )
 
     def signature(self) -> list[tf.TensorSpec]:
-        """Fixed shapes and dtypes of `tensors()` and the observation statistics: one trace only."""
-        batch, grid = self.n_steps * self.n_envs, (self.n_steps, self.n_envs)
-        obs = tf.TensorSpec((batch, *self.obs_shape), tf.as_dtype(self.obs_dtype))
+        """Fixed shapes and dtypes of `tensors()` and of the extras (obs statistics, lr scale): one trace."""
+        batch = self.n_steps * self.n_envs
         return [
-            obs,
-            obs,
+            tf.TensorSpec((2, batch, *self.obs_shape), tf.as_dtype(self.obs_dtype)),
             tf.TensorSpec((batch, *self.action_shape), tf.as_dtype(self.action_dtype)),
-            *(tf.TensorSpec(grid, tf.float32) for _ in range(4)),
-            tf.TensorSpec((2, self.obs_dim), tf.float32),
-            tf.TensorSpec((), tf.float32),  # the learning rates' scale, for a schedule
+            tf.TensorSpec((4, self.n_steps, self.n_envs), tf.float32),  # rewards, terminated, done, mask
+            tf.TensorSpec((2 * self.obs_dim + 1,), tf.float32),  # obs mean, obs variance, lr scale
         ]
 
 
