@@ -50,6 +50,13 @@ def check_count(name: str, value: Any) -> int:
     return int(value)
 
 
+def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
+    """`start` moving linearly to `end` over `duration` steps, then `end`; `duration` 0 means `start`."""
+    if duration <= 0:
+        return start
+    return start + (end - start) * min(1.0, t / duration)
+
+
 class Agent:
     """Base of every agent: `Agent(env, *, seed=None, **hyperparameters)`.
 
@@ -110,6 +117,20 @@ class Agent:
 
     def _set_state(self, state: dict[str, Any]) -> None:
         """Install what `_read_state` returned."""
+
+    def _begin_episode(self) -> None:
+        """Zero the return and length of the episode in progress (single-env agents)."""
+        self._episode_return, self._episode_length = 0.0, 0
+
+    def _end_step(self, reward: float, done: bool) -> list[tuple[float, int]]:
+        """Count one env step; when the episode ended, report it and forget the episode in progress."""
+        self.num_timesteps += 1
+        self._episode_return += reward
+        self._episode_length += 1
+        if not done:
+            return []
+        self._obs = None
+        return [(self._episode_return, self._episode_length)]
 
     def _reset_seed(self) -> int:
         """A seed for an env reset that starts from scratch, drawn from the agent's own stream."""

@@ -24,10 +24,9 @@ import tensorflow as tf
 
 from agents import config as cfg
 from agents import keras_utils, saving
-from agents.base import Agent
+from agents.base import Agent, linear_schedule
 from agents.buffers import ReplayBuffer
 from agents.numpy_forward import NumpyForward
-from agents.tabular import linear_schedule
 from agents.targets import dqn_targets
 
 
@@ -202,7 +201,7 @@ class DQN(Agent):
         if self._obs is None:
             obs, _ = self.env.reset(seed=self._reset_seed())
             self._obs = self._as_obs(obs, "observation")
-            self._episode_return, self._episode_length = 0.0, 0
+            self._begin_episode()
         if self.rng.random() < self.epsilon:
             action = int(self.rng.integers(self.n_actions))
         else:
@@ -212,20 +211,16 @@ class DQN(Agent):
         if not math.isfinite(reward):
             raise ValueError(f"the env returned a non-finite reward {reward} at step {self.num_timesteps}")
         self.replay_buffer.add(self._obs, action, reward, next_obs, terminated)
-        self.num_timesteps += 1
+        finished = self._end_step(reward, terminated or truncated)
+        if not finished:
+            self._obs = next_obs
         t = self.num_timesteps
         if t > c.learning_starts and t % c.train_freq == 0:
             self._train()
         if self._target_stale and t % c.target_update_interval == 0:
             self._sync_target()
             self._target_stale = False
-        self._episode_return += reward
-        self._episode_length += 1
-        self._obs = next_obs
-        if not (terminated or truncated):
-            return []
-        self._obs = None
-        return [(self._episode_return, self._episode_length)]
+        return finished
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         greedy = np.argmax(self.q_values(obs.astype(self._obs_dtype)), axis=1)

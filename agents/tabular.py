@@ -13,13 +13,6 @@ from agents import saving
 from agents.base import Agent
 
 
-def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
-    """`start` moving linearly to `end` over `duration` steps, then `end`; `duration` 0 means `start`."""
-    if duration <= 0:
-        return start
-    return start + (end - start) * min(1.0, t / duration)
-
-
 class TabularAgent(Agent):
     """An agent whose state is a few numpy tables indexed by the Discrete observation."""
 
@@ -43,8 +36,7 @@ class TabularAgent(Agent):
 
     def _start_episode(self) -> int:
         """Reset the env, seeding it from the agent's stream the first time (and after a load)."""
-        self._episode_return = 0.0
-        self._episode_length = 0
+        self._begin_episode()
         seed = None if self._env_seeded else self._reset_seed()
         self._env_seeded = True
         obs, _ = self.env.reset(seed=seed)
@@ -59,16 +51,6 @@ class TabularAgent(Agent):
                 f"the env returned a non-finite reward {reward} at step {self.num_timesteps}"
             )
         return int(obs) - self.observation_space.start, reward, bool(terminated), bool(truncated)
-
-    def _end_step(self, reward: float, done: bool) -> list[tuple[float, int]]:
-        """Count the step; when the episode ended, report it and forget the episode in progress."""
-        self.num_timesteps += 1
-        self._episode_return += reward
-        self._episode_length += 1
-        if not done:
-            return []
-        self._obs = None
-        return [(self._episode_return, self._episode_length)]
 
     def _save(self, folder: Path) -> None:
         np.savez(folder / "tables.npz", **{name: getattr(self, name) for name in self.tables})

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents import config as cfg
-from agents.tabular import TabularAgent, linear_schedule
+from agents.base import linear_schedule
+from agents.tabular import TabularAgent
 
 
 @dataclass

@@ -8,7 +8,7 @@ import pytest
 
 import envs
 from agents import ExpectedSarsa, QLearning, Sarsa, TabularActorCritic, evaluate, make_agent, preset
-from agents.tabular import linear_schedule
+from agents.base import linear_schedule
 from agents.tabular_actor_critic import draw, softmax
 from agents.td_control import expected_value
 
