@@ -260,7 +260,7 @@ def sweep_curves(groups: dict[str, list[Path]], out: str | os.PathLike, *, title
     Each run's running-mean return is read off at common step marks, so runs whose episodes end at
     different steps can be averaged.
     """
-    from agents.sweep import bootstrap_ci
+    from experiment.stats import bootstrap_ci
 
     fig = Figure(figsize=(8, 4.5), dpi=100)
     FigureCanvasAgg(fig)

@@ -21,10 +21,9 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
 
-import numpy as np
-
 from agents import plots
 from agents import runs as runs_mod
+from experiment.stats import aggregate, bootstrap_ci, iqm  # noqa: F401 - re-exported for the tests
 
 # ---- what to run ----------------------------------------------------------------------------------------
 
@@ -70,52 +69,6 @@ def parse_grid(items: Sequence[str]) -> list[dict[str, str]]:
 def point_name(point: dict[str, str]) -> str:
     """The folder of a grid point: "lr=0.1,gamma=0.9" (empty for the no-grid case)."""
     return ",".join(f"{k}={v}" for k, v in point.items())
-
-
-# ---- statistics -----------------------------------------------------------------------------------------
-
-
-def iqm(values: Sequence[float]) -> float:
-    """Interquartile mean: the mean once the lowest and highest quarter (int(n/4) values each) are dropped.
-
-    This is scipy.stats.trim_mean(values, 0.25), the estimator rliable reports.
-    """
-    x = np.sort(np.asarray(values, dtype=np.float64))
-    if len(x) == 0:
-        raise ValueError("iqm of no values")
-    k = int(0.25 * len(x))
-    return float(x[k : len(x) - k].mean())
-
-
-def bootstrap_ci(
-    values: Sequence[float],
-    statistic: Callable[[np.ndarray], float] = iqm,
-    n_resamples: int = 2000,
-    seed: int = 0,
-) -> tuple[float, float]:
-    """Percentile bootstrap 95% interval of `statistic`; resampling is seeded so a summary is repeatable."""
-    x = np.asarray(values, dtype=np.float64)
-    if len(x) == 1:
-        return float(x[0]), float(x[0])
-    rng = np.random.default_rng(seed)
-    samples = x[rng.integers(len(x), size=(n_resamples, len(x)))]
-    stats = np.array([statistic(s) for s in samples])
-    low, high = np.percentile(stats, [2.5, 97.5])
-    return float(low), float(high)
-
-
-def aggregate(values: Sequence[float]) -> dict[str, float]:
-    """mean, median, iqm and the bootstrap 95% interval of the IQM over runs."""
-    x = np.asarray(values, dtype=np.float64)
-    low, high = bootstrap_ci(x)
-    return {
-        "n": len(x),
-        "mean": float(x.mean()),
-        "median": float(np.median(x)),
-        "iqm": iqm(x),
-        "ci95_low": low,
-        "ci95_high": high,
-    }
 
 
 # ---- where the runs go ----------------------------------------------------------------------------------
