@@ -7,6 +7,7 @@ prediction (`predict`). The base owns only what is the same for all of them.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from importlib.metadata import PackageNotFoundError, version
@@ -67,6 +68,9 @@ class Agent:
 
     Config: ClassVar[type]
     registry: ClassVar[dict[str, type[Agent]]] = {}
+    """Every Agent class by name (a save's tag), so load_agent finds a user's subclass once imported."""
+    retired_hyperparameters: ClassVar[dict[str, Any]] = {}
+    """Names an older version saved and this one dropped, with the value whose behaviour was kept."""
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -118,22 +122,36 @@ class Agent:
     def _set_state(self, state: dict[str, Any]) -> None:
         """Install what `_read_state` returned."""
 
-    def _begin_episode(self) -> None:
-        """Zero the return and length of the episode in progress (single-env agents)."""
-        self._episode_return, self._episode_length = 0.0, 0
+    # ---- one env stepped by the agent itself (tabular agents, DQN, DDPG, TD3) ------------------------
+    def _reset_env(self) -> Any:
+        """Start an episode in `self.env`; returns the first observation.
 
-    def _end_step(self, reward: float, done: bool) -> list[tuple[float, int]]:
-        """Count one env step; when the episode ended, report it and forget the episode in progress."""
+        Every reset takes a seed from `rng` (about 8 us more than an unseeded one on the maze), so that
+        training after a load continues exactly as it would have from a save taken between episodes.
+        """
+        self._episode_return, self._episode_length = 0.0, 0
+        obs, _ = self.env.reset(seed=self._reset_seed())
+        return obs
+
+    def _step_env(self, action: Any) -> tuple[Any, float, bool, bool]:
+        """One env step, counted; a non-finite reward is refused before any learning sees it."""
+        obs, reward, terminated, truncated, _ = self.env.step(action)
+        reward = float(reward)
+        if not math.isfinite(reward):
+            raise FloatingPointError(
+                f"the env returned a non-finite reward {reward} at step {self.num_timesteps}"
+            )
         self.num_timesteps += 1
         self._episode_return += reward
         self._episode_length += 1
-        if not done:
-            return []
-        self._obs = None
+        return obs, reward, bool(terminated), bool(truncated)
+
+    def _finished_episode(self) -> list[tuple[float, int]]:
+        """The (return, length) of the episode that just ended, for `learn` to record."""
         return [(self._episode_return, self._episode_length)]
 
     def _reset_seed(self) -> int:
-        """A seed for an env reset that starts from scratch, drawn from the agent's own stream."""
+        """A seed for an env reset, drawn from the agent's own stream."""
         return int(self.rng.integers(2**31 - 1))
 
     # ---- the public surface -----------------------------------------------------------------------
@@ -206,11 +224,10 @@ class Agent:
         folder = saving.resolve_save(path)
         config = read_config(folder)
         saved = config["class"]
-        target = Agent.registry.get(saved) if cls is Agent else cls
-        if target is None:
-            raise ValueError(f"{folder}/config.json names the unknown agent class {saved!r}")
-        if saved != target.__name__:
-            raise ValueError(f"the save at {folder} holds a {saved}, not a {target.__name__}")
+        if cls is Agent:
+            raise TypeError("Agent.load: call load_agent(path), or the .load(path) of the saved agent's class")
+        if saved != cls.__name__:
+            raise ValueError(f"the save at {folder} holds a {saved}, not a {cls.__name__}")
         if env is None:
             if config.get("env_id") is None:
                 raise ValueError(f"the save at {folder} names no env id: pass env=")
@@ -219,8 +236,12 @@ class Agent:
         saving.check_space_fits("observation", config["observation_space"], env.observation_space)
         saving.check_space_fits("action", config["action_space"], env.action_space)
         episodes = saving.load_npz(folder / "episodes.npz", ("returns", "lengths"))
-        state = target._read_state(folder)
-        agent = target(env, seed=config.get("seed"), **config["hyperparameters"])
+        state = cls._read_state(folder)
+        hyperparameters = dict(config["hyperparameters"])
+        for name, kept in cls.retired_hyperparameters.items():
+            if name in hyperparameters and hyperparameters.pop(name) != kept:
+                raise ValueError(f"the save at {folder} uses {name}, which this version no longer has")
+        agent = cls(env, seed=config.get("seed"), **hyperparameters)
         agent.num_timesteps = int(config["num_timesteps"])
         agent.episode_returns = [float(x) for x in episodes["returns"]]
         agent.episode_lengths = [int(x) for x in episodes["lengths"]]
@@ -237,7 +258,7 @@ def read_config(folder: Path) -> dict[str, Any]:
     missing = [k for k in needed if k not in config]
     if missing:
         raise ValueError(f"{folder}/config.json lacks {missing[0]!r}")
-    if config["format"] != saving.SAVE_FORMAT:
+    if config["format"] not in saving.READABLE_FORMATS:
         raise ValueError(
             f"{folder} was saved in format {config['format']} by keras-actor-critic "
             f"{config.get('version', '?')}; this version ({__version__}) reads format {saving.SAVE_FORMAT}"

@@ -117,3 +117,25 @@ def in_unit_interval(owner: str, **values: float) -> None:
     for name, value in values.items():
         if not 0.0 <= value <= 1.0:
             raise ValueError(f"{owner}: {name} must be in [0, 1], got {value!r}")
+
+
+def non_negative(owner: str, **values: float) -> None:
+    """Raise ValueError naming the first value that is below 0."""
+    for name, value in values.items():
+        if not value >= 0:
+            raise ValueError(f"{owner}: {name} must be >= 0, got {value!r}")
+
+
+def layer_sizes(owner: str, hidden: tuple[int, ...]) -> None:
+    if not hidden or any(units <= 0 for units in hidden):
+        raise ValueError(f"{owner}: hidden must be one or more positive layer sizes, got {hidden}")
+
+
+def activation(owner: str, name: str) -> None:
+    """A Keras activation name; Keras is imported only when an agent that needs it is configured."""
+    import keras  # here, not at the top: tabular agents import this module and never pay for Keras
+
+    try:
+        keras.activations.get(name)
+    except ValueError:
+        raise ValueError(f"{owner}: activation={name!r} is not a Keras activation") from None

@@ -1,4 +1,8 @@
-"""Agent names, tuned presets (the rl-zoo idea, kept as data in presets/<agent>.json) and loading by save."""
+"""The one table of agents: name -> class (and so its save tag, the class name), presets and loading.
+
+Presets are the rl-zoo idea kept as data: presets/<name>.json maps an env id to hyperparameters, a training
+budget and a note of the result they were measured to give.
+"""
 
 from __future__ import annotations
 
@@ -15,25 +19,60 @@ import gymnasium as gym
 from agents import saving
 from agents.base import Agent, env_id, make_env, read_config
 
-AGENTS: dict[str, tuple[str, str]] = {
-    "actor-critic": ("agents.actor_critic", "ActorCritic"),
-    "dqn": ("agents.dqn", "DQN"),
-    "q-learning": ("agents.td_control", "QLearning"),
-    "sarsa": ("agents.td_control", "Sarsa"),
-    "expected-sarsa": ("agents.td_control", "ExpectedSarsa"),
-    "tabular-actor-critic": ("agents.tabular_actor_critic", "TabularActorCritic"),
+AGENTS: dict[str, str] = {
+    "actor-critic": "agents.deep.actor_critic:ActorCritic",
+    "dqn": "agents.deep.dqn:DQN",
+    "q-learning": "agents.tabular.td_control:QLearning",
+    "sarsa": "agents.tabular.td_control:Sarsa",
+    "expected-sarsa": "agents.tabular.td_control:ExpectedSarsa",
+    "tabular-actor-critic": "agents.tabular.actor_critic:TabularActorCritic",
 }
-"""make_agent's names and the module and class behind each."""
+"""make_agent's names, each with "module:Class". Modules are imported on first use, so tabular work never
+imports TensorFlow."""
+
+CLASSES: dict[str, str] = {target.split(":")[1]: name for name, target in AGENTS.items()}
+"""Built-in class name (the tag a save carries in config.json) -> agent name."""
 
 
-def agent_class(name: str) -> type[Agent]:
-    """The class behind an agent name such as "q-learning"; ValueError listing the names otherwise."""
+def _check_name(name: str) -> str:
     if name not in AGENTS:
         near = difflib.get_close_matches(name, list(AGENTS), n=1)
         hint = f" (did you mean {near[0]!r}?)" if near else ""
         raise ValueError(f"unknown agent {name!r}{hint}; choose from {', '.join(AGENTS)}")
-    module, cls = AGENTS[name]
+    return name
+
+
+def agent_class(name: str) -> type[Agent]:
+    """The class behind an agent name such as "q-learning"; ValueError listing the names otherwise."""
+    module, cls = AGENTS[_check_name(name)].split(":")
     return getattr(importlib.import_module(module), cls)
+
+
+def is_tabular(name: str) -> bool:
+    """True for agents that need no TensorFlow."""
+    return AGENTS[_check_name(name)].startswith("agents.tabular.")
+
+
+def agent_name(agent: Agent | type[Agent]) -> str:
+    """The agent name of an agent or class; a subclass of a built-in class gets its parent's name."""
+    cls = agent if isinstance(agent, type) else type(agent)
+    for klass in cls.__mro__:
+        if klass.__name__ in CLASSES and AGENTS[CLASSES[klass.__name__]].startswith(klass.__module__ + ":"):
+            return CLASSES[klass.__name__]
+    raise ValueError(f"{cls.__name__} is not one of the built-in agents or a subclass of one")
+
+
+def class_of_save(tag: str) -> type[Agent]:
+    """The class a save's config.json names: a built-in one (imported now), or a subclass already imported."""
+    if tag in CLASSES:
+        return agent_class(CLASSES[tag])
+    cls = Agent.registry.get(tag)
+    if cls is None:
+        raise ValueError(
+            f"the save names the agent class {tag!r}, which is not built in: "
+            "import the module that defines it, then call its .load()"
+        )
+    return cls
 
 
 @cache
@@ -44,12 +83,13 @@ def _presets(name: str) -> dict[str, Any]:
 
 def preset(name: str, env: str | None) -> dict[str, Any]:
     """The tuned preset of agent `name` on env id `env`: {"hyperparameters", "timesteps", "result"}."""
-    agent_class(name)
-    entry = _presets(name).get(env or "", {})
-    return {
-        "hyperparameters": dict(entry.get("hyperparameters", {})),
-        **{k: v for k, v in entry.items() if k != "hyperparameters"},
-    }
+    entry = _presets(_check_name(name)).get(env or "", {})
+    return {**entry, "hyperparameters": dict(entry.get("hyperparameters", {}))}
+
+
+def preset_envs(name: str) -> list[str]:
+    """The env ids agent `name` has a preset for."""
+    return list(_presets(_check_name(name)))
 
 
 def make_agent(name: str, env: gym.Env | str, *, seed: int | None = None, **overrides: Any) -> Agent:
@@ -61,16 +101,10 @@ def make_agent(name: str, env: gym.Env | str, *, seed: int | None = None, **over
 
 
 def load_agent(path: str | os.PathLike, env: gym.Env | str | None = None) -> Agent:
-    """Load any save, picking the class it names (built-in classes only, or subclasses already imported)."""
+    """Load any save, picking the class it names (built-in classes, or subclasses already imported)."""
     folder = saving.resolve_save(path)
-    saved = read_config(folder)["class"]
-    builtin = {cls: module for module, cls in AGENTS.values()}
-    if saved in builtin:
-        importlib.import_module(builtin[saved])
-    cls = Agent.registry.get(saved)
-    if cls is None:
-        raise ValueError(
-            f"{folder}/config.json names the agent class {saved!r}, which is not built in: "
-            "import the module that defines it, then call its .load()"
-        )
+    try:
+        cls = class_of_save(read_config(folder)["class"])
+    except ValueError as e:
+        raise ValueError(f"{folder}/config.json: {e}") from None
     return cls.load(folder, env=env)

@@ -20,8 +20,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-SAVE_FORMAT = 1
+SAVE_FORMAT = 2
 """Bumped whenever a save's layout changes in a way older code cannot read."""
+READABLE_FORMATS = (1, 2)
+"""Formats this version loads: 1 is version 0.1's (its agents read both layouts)."""
 
 _RENAME_EXCHANGE = 2
 _libc = None

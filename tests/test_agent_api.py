@@ -11,7 +11,7 @@ import pytest
 import agents
 from agents import Agent, QLearning, Sarsa, TabularActorCritic, load_agent, make_agent
 from agents.config import parse_value
-from agents.td_control import TDConfig
+from agents.tabular.td_control import TDConfig
 
 MAZE = "RobotMaze-v0"
 

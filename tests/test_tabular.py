@@ -9,8 +9,8 @@ import pytest
 import envs
 from agents import ExpectedSarsa, QLearning, Sarsa, TabularActorCritic, evaluate, make_agent, preset
 from agents.base import linear_schedule
-from agents.tabular_actor_critic import draw, softmax
-from agents.td_control import expected_value
+from agents.tabular.actor_critic import draw, softmax
+from agents.tabular.td_control import expected_value
 
 TABULAR = ["q-learning", "sarsa", "expected-sarsa", "tabular-actor-critic"]
 

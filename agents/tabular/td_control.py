@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents import config as cfg
-from agents.base import linear_schedule
-from agents.tabular import TabularAgent
+from agents.base import Agent, linear_schedule
+from agents.tabular.common import Tables
 
 
 @dataclass
@@ -40,7 +40,7 @@ class TDConfig:
             raise ValueError(f"epsilon_decay_steps must be >= 0, got {self.epsilon_decay_steps}")
 
 
-class TDControl(TabularAgent):
+class TDControl(Tables, Agent):
     """Epsilon-greedy TD control over a Q-table; subclasses choose the bootstrap target."""
 
     Config = TDConfig
@@ -74,18 +74,22 @@ class TDControl(TabularAgent):
 
     def _step(self) -> list[tuple[float, int]]:
         if self._obs is None:
-            self._obs = self._start_episode()
+            self._obs = int(self._reset_env()) - self.observation_space.start
             self._next_action = None
         s = self._obs
         a = self._next_action if self._next_action is not None else self._behaviour(s)
-        s2, reward, terminated, truncated = self._env_step(a)
+        obs, reward, terminated, truncated = self._step_env(a + self.action_space.start)
+        s2 = int(obs) - self.observation_space.start
         a2 = self._behaviour(s2) if self.on_policy and not terminated else None
         c = self.config
         target = reward if terminated else reward + c.gamma * self._bootstrap(s2, a2)
         row = self.q_table[s]  # a view: one numpy index instead of three on this hot path
         row[a] += c.learning_rate * (target - row[a])
         self._obs, self._next_action = s2, a2
-        return self._end_step(reward, terminated or truncated)
+        if terminated or truncated:
+            self._obs = None
+            return self._finished_episode()
+        return []
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         states = obs - self.observation_space.start

@@ -16,7 +16,8 @@ from typing import Literal
 import numpy as np
 
 from agents import config as cfg
-from agents.tabular import TabularAgent
+from agents.base import Agent
+from agents.tabular.common import Tables
 
 
 @dataclass
@@ -50,7 +51,7 @@ def draw(probs: np.ndarray, u: float) -> int:
     return min(int(np.searchsorted(np.cumsum(probs), u, side="right")), len(probs) - 1)
 
 
-class TabularActorCritic(TabularAgent):
+class TabularActorCritic(Tables, Agent):
     """Separate actor (preferences) and critic (values), both driven by the critic's TD error."""
 
     Config = TabularActorCriticConfig
@@ -71,14 +72,15 @@ class TabularActorCritic(TabularAgent):
     def _step(self) -> list[tuple[float, int]]:
         c = self.config
         if self._obs is None:
-            self._obs = self._start_episode()
+            self._obs = int(self._reset_env()) - self.observation_space.start
             if c.trace_decay > 0:
                 self._actor_trace[:] = 0.0
                 self._critic_trace[:] = 0.0
         s = self._obs
         pi = self.policy(s)
         a = draw(pi, self.rng.random())
-        s2, reward, terminated, truncated = self._env_step(a)
+        obs, reward, terminated, truncated = self._step_env(a + self.action_space.start)
+        s2 = int(obs) - self.observation_space.start
         delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
         credit = 1.0 if c.credit == "plain" else 1.0 - pi[a]
         if c.trace_decay > 0:
@@ -93,7 +95,10 @@ class TabularActorCritic(TabularAgent):
             self.values[s] += c.critic_learning_rate * delta
             self.preferences[s, a] += c.actor_learning_rate * delta * credit
         self._obs = s2
-        return self._end_step(reward, terminated or truncated)
+        if terminated or truncated:
+            self._obs = None
+            return self._finished_episode()
+        return []
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         states = obs - self.observation_space.start

@@ -2,10 +2,22 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated")
-"""The arrays of a buffer, in the order `sample` returns them."""
+
+class Batch(NamedTuple):
+    """Transitions drawn from the buffer, each field shaped (*indices.shape, ...)."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+
+
+FIELDS = Batch._fields
 
 
 class ReplayBuffer:
@@ -15,13 +27,20 @@ class ReplayBuffer:
     fancy-indexing gather per array. `terminated` is stored as 0/1 float32, ready for the target formula.
     """
 
-    def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype) -> None:
+    def __init__(
+        self,
+        capacity: int,
+        obs_shape: tuple[int, ...],
+        obs_dtype: np.dtype,
+        action_shape: tuple[int, ...] = (),
+        action_dtype: np.dtype = np.int32,
+    ) -> None:
         if capacity <= 0:
             raise ValueError(f"capacity must be positive, got {capacity}")
         self.capacity = int(capacity)
         self.obs = np.zeros((self.capacity, *obs_shape), obs_dtype)
         self.next_obs = np.zeros_like(self.obs)
-        self.actions = np.zeros(self.capacity, np.int32)
+        self.actions = np.zeros((self.capacity, *action_shape), action_dtype)
         self.rewards = np.zeros(self.capacity, np.float32)
         self.terminated = np.zeros(self.capacity, np.float32)
         self.pos = 0
@@ -33,7 +52,7 @@ class ReplayBuffer:
         return self.size
 
     def add(
-        self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray, terminated: bool
+        self, obs: np.ndarray, action: int | np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool
     ) -> None:
         i = self.pos
         self.obs[i] = obs
@@ -50,11 +69,10 @@ class ReplayBuffer:
             raise ValueError("cannot sample from an empty replay buffer")
         return rng.integers(0, self.size, size=shape)
 
-    def gather(self, indices: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The transitions at `indices` (any shape), one array per field in FIELDS order."""
-        return tuple(getattr(self, name)[indices] for name in FIELDS)
+    def gather(self, indices: np.ndarray) -> Batch:
+        return Batch(*(getattr(self, name)[indices] for name in FIELDS))
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         return self.gather(self.sample_indices((batch_size,), rng))
 
     # ---- saving -------------------------------------------------------------------------------------

@@ -1,4 +1,8 @@
-"""What the deep agents share: observation inputs, small MLPs, and Keras files saved and loaded safely."""
+"""What the deep agents' networks share: observation inputs, one MLP builder, Keras files and optimiser state.
+
+Every model here is made of built-in Keras layers only, so a saved `.keras` file loads with
+`keras.saving.load_model(file)` (safe mode on) without this project.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +20,7 @@ import tensorflow as tf
 
 
 def seed_everything(seed: int | None) -> None:
-    """Seed Keras' initialisers and TensorFlow's ops, so the same seed builds the same networks."""
+    """Seed Keras' initialisers, Python's and TensorFlow's generators: the same seed builds the same networks."""
     if seed is not None:
         keras.utils.set_random_seed(seed)
 
@@ -41,17 +45,31 @@ def observation_input(space: gym.Space, name: str = "obs") -> tuple[keras.KerasT
     raise ValueError(f"unsupported observation space {space}: use Box or Discrete")
 
 
-def mlp(x: keras.KerasTensor, hidden: tuple[int, ...], activation: str = "tanh") -> keras.KerasTensor:
-    for i, units in enumerate(hidden):
-        x = keras.layers.Dense(units, activation=activation, name=f"hidden_{i}")(x)
-    return x
-
-
 def observation_dtype(space: gym.Space) -> np.dtype:
     return np.dtype(np.int64) if isinstance(space, gym.spaces.Discrete) else np.dtype(np.float32)
 
 
-# ---- files --------------------------------------------------------------------------------------------
+def dense(units: int, activation: Any = None, gain: float | None = None, name: str | None = None) -> Any:
+    """A Dense layer with its own initialiser instance: orthogonal with `gain`, or Keras' default.
+
+    A Keras 3 initialiser instance without a seed repeats its values, so sharing one between layers of the
+    same shape would start them identical; a fresh instance per layer draws its own seed.
+    """
+    init = "glorot_uniform" if gain is None else keras.initializers.Orthogonal(gain=gain)
+    return keras.layers.Dense(units, activation=activation, kernel_initializer=init, name=name)
+
+
+def mlp(
+    x: keras.KerasTensor, hidden: tuple[int, ...], activation: Any, gain: float | None = None
+) -> keras.KerasTensor:
+    """Hidden layers `hidden_0`, `hidden_1`, ... of the given sizes and activation."""
+    for i, units in enumerate(hidden):
+        x = dense(units, activation, gain, name=f"hidden_{i}")(x)
+    return x
+
+
+
+# ---- files and state ----------------------------------------------------------------------------------
 
 
 def load_model(path: Path) -> keras.Model:
@@ -85,6 +103,20 @@ def set_optimizer_arrays(
         slot.assign(value)
 
 
+def weight_arrays(prefix: str, model: keras.Model) -> dict[str, np.ndarray]:
+    """A model's weights as named arrays (target networks, whose architecture is their online twin's)."""
+    return {f"{prefix}/{i}": w.numpy() for i, w in enumerate(model.weights)}
+
+
+def set_weight_arrays(prefix: str, model: keras.Model, arrays: dict[str, np.ndarray], source: str) -> None:
+    """Restore what `weight_arrays` wrote, refusing arrays that do not fit the model."""
+    values = [arrays.get(f"{prefix}/{i}") for i in range(len(model.weights))]
+    if any(v is None or v.shape != tuple(w.shape) for v, w in zip(values, model.weights, strict=True)):
+        raise ValueError(f"{source} does not fit the network {model.name!r}")
+    for v, w in zip(values, model.weights, strict=True):
+        w.assign(v)
+
+
 def copy_weights(source: keras.Model, target: keras.Model) -> None:
     """Copy every weight of `source` into `target`, checking they are the same network first."""
     src, dst = source.weights, target.weights
@@ -92,6 +124,12 @@ def copy_weights(source: keras.Model, target: keras.Model) -> None:
         raise ValueError(f"model {source.name!r} does not fit the network {target.name!r}")
     for a, b in zip(src, dst, strict=True):
         b.assign(a)
+
+
+def polyak_update(source: list[Any], target: list[Any], tau: float) -> None:
+    """target <- tau * source + (1 - tau) * target, variable by variable (tau = 1 copies)."""
+    for s, t in zip(source, target, strict=True):
+        t.assign(s if tau == 1.0 else tau * s + (1.0 - tau) * t)
 
 
 def check_finite(step: int, **values: tf.Tensor | np.ndarray | float) -> None:

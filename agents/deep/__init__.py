@@ -1,0 +1,1 @@
+"""Deep agents: Keras 3 models on TensorFlow. Importing anything below here imports TensorFlow."""

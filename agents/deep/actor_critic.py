@@ -1,0 +1,307 @@
+"""Advantage actor-critic (A2C) in Keras: a policy network (actor) and a state-value network (critic).
+
+Setup builds the two small functional models (`build_actor`, `build_critic`), each with its own optimiser.
+Training runs `n_envs` envs side by side for `n_steps` steps, then makes one update in which the critic's
+TD error delta = r + gamma V(s') - V(s) (n-step / GAE form) drives both networks: the critic descends
+delta^2 / 2, the actor ascends delta * log pi(a|s) (delta held constant) plus `entropy_coef` times the
+policy's entropy. Prediction runs the actor (argmax of the logits, or the Gaussian mean).
+
+Non-finite numbers are refused where they enter: observations and rewards once per rollout (the error
+names the env step), the losses after every update.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import keras
+import numpy as np
+import tensorflow as tf
+
+from agents import saving
+from agents.base import Agent
+from agents.deep import networks
+from agents.deep.actor_critic_config import ActorCriticConfig
+from agents.deep.fast_forward import FastForward
+from agents.deep.normalization import RunningMoments, normalize_observations
+from agents.deep.policies import (
+    categorical_entropy,
+    categorical_log_prob,
+    gaussian_entropy,
+    gaussian_log_prob,
+    sample_categorical,
+    sample_gaussian,
+)
+from agents.deep.returns import gae_advantages
+from agents.deep.rollout import Rollout, VectorRunner
+
+
+class ActorCritic(Agent):
+    """A2C with separate actor and critic networks; Discrete or Box observations and actions."""
+
+    Config = ActorCriticConfig
+    retired_hyperparameters = {"vectorization": "sync"}  # 0.1's "native" mode (next-step autoreset) is gone
+
+    @classmethod
+    def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
+        if not isinstance(observation_space, (gym.spaces.Box, gym.spaces.Discrete)):
+            raise ValueError(f"{cls.__name__} needs a Box or Discrete observation space, got {observation_space}")
+        if isinstance(action_space, gym.spaces.Box):
+            if len(action_space.shape) != 1:
+                raise ValueError(f"{cls.__name__} needs a one-dimensional Box action space, got {action_space}")
+        elif not isinstance(action_space, gym.spaces.Discrete):
+            raise ValueError(f"{cls.__name__} needs a Discrete or Box action space, got {action_space}")
+
+    # ---- setup ----------------------------------------------------------------------------------------
+    @property
+    def discrete_actions(self) -> bool:
+        return isinstance(self.action_space, gym.spaces.Discrete)
+
+    def observation_input(self) -> tuple[keras.KerasTensor, keras.KerasTensor]:
+        """The raw-observation input and its features: one-hot (Discrete), optionally normalised (Box)."""
+        inputs, x = networks.observation_input(self.observation_space)
+        if self.config.normalize_observations and isinstance(self.observation_space, gym.spaces.Box):
+            x = normalize_observations(x)
+        return inputs, x
+
+    def build_actor(self) -> keras.Model:
+        """Raw observations -> action logits (Discrete) or the Gaussian mean (Box)."""
+        c = self.config
+        inputs, x = self.observation_input()
+        x = networks.mlp(x, c.hidden, c.activation, gain=np.sqrt(2.0))
+        n_out = int(self.action_space.n) if self.discrete_actions else int(self.action_space.shape[0])
+        # A small last layer: the first policy is near-uniform (or its mean near zero).
+        out = networks.dense(n_out, gain=0.01, name="logits" if self.discrete_actions else "mean")(x)
+        return keras.Model(inputs, out, name="actor")
+
+    def build_critic(self) -> keras.Model:
+        """Raw observations -> V(s), shape (batch, 1)."""
+        c = self.config
+        inputs, x = self.observation_input()
+        x = networks.mlp(x, c.hidden, c.activation, gain=np.sqrt(2.0))
+        return keras.Model(inputs, networks.dense(1, gain=1.0, name="value")(x), name="critic")
+
+    def _setup(self) -> None:
+        networks.seed_everything(self.seed)
+        c = self.config
+        self.actor = self.build_actor()
+        self.critic = self.build_critic()
+        self.log_std = None
+        if not self.discrete_actions:
+            shape = self.action_space.shape
+            self.log_std = keras.Variable(np.full(shape, c.log_std_init, np.float32), name="log_std")
+        obs_dim = int(np.prod(self.observation_space.shape)) if self.observation_space.shape else 1
+        self.obs_moments = RunningMoments(obs_dim)
+        self.runner = VectorRunner(self.env, c.n_envs)
+        self.rollout = Rollout(c.n_steps, c.n_envs, self.observation_space, self.action_space)
+        self._compile()
+
+    def _compile(self) -> None:
+        """Optimisers, the traced update and the fast actor, for the networks in `self.actor/critic`."""
+        c = self.config
+        self._check_outputs()
+        self.actor_variables = list(self.actor.trainable_variables)
+        if self.log_std is not None:
+            self.actor_variables.append(self.log_std)
+        clip = c.max_grad_norm or None
+        if c.optimizer == "adam":
+            make = lambda lr: keras.optimizers.Adam(lr, epsilon=1e-5, global_clipnorm=clip)  # noqa: E731
+        else:  # A2C's paper and Stable-Baselines3: RMSprop, rho 0.99, eps 1e-5
+            make = lambda lr: keras.optimizers.RMSprop(lr, rho=0.99, epsilon=1e-5, global_clipnorm=clip)  # noqa: E731
+        self.actor_optimizer = make(c.actor_learning_rate)
+        self.critic_optimizer = make(c.critic_learning_rate)
+        self.actor_optimizer.build(self.actor_variables)
+        self.critic_optimizer.build(self.critic.trainable_variables)
+        self._policy = FastForward(self.actor, self.observation_space)
+        self._log_std = None if self.log_std is None else self.log_std.numpy()
+        self._losses = {"actor_loss": np.nan, "critic_loss": np.nan, "entropy": np.nan}
+        r = self.rollout
+        grid = (r.n_steps, r.n_envs)
+        obs_spec = tf.TensorSpec((*grid, *r.obs_shape), tf.as_dtype(r.obs_dtype))
+        flag_spec = tf.TensorSpec(grid, tf.float32)
+        signature = [
+            obs_spec,  # obs
+            obs_spec,  # next_obs
+            tf.TensorSpec((*grid, *r.action_shape), tf.as_dtype(r.action_dtype)),  # actions
+            flag_spec,  # rewards
+            flag_spec,  # terminated
+            flag_spec,  # done
+        ]
+        # Traced once for these fixed shapes; the concrete function is called with tensors directly, which
+        # skips tf.function's argument matching (about 0.4 ms a call, bench/profile_agent.py).
+        self._update = tf.function(self._update_step, input_signature=signature, autograph=False)
+        self._update_graph: Any = None
+
+    def _check_outputs(self) -> None:
+        n_out = int(self.action_space.n) if self.discrete_actions else int(self.action_space.shape[0])
+        for model, shape in ((self.actor, (n_out,)), (self.critic, (1,))):
+            if len(model.outputs) != 1 or tuple(model.outputs[0].shape[1:]) != shape:
+                raise ValueError(f"the {model.name} must give one output of shape (batch, {shape[0]})")
+
+    # ---- training -------------------------------------------------------------------------------------
+    def _update_step(self, obs, next_obs, actions, rewards, terminated, done) -> dict[str, Any]:
+        """One A2C update from a rollout (time-major (n_steps, n_envs) arrays); losses and new actor weights."""
+        c = self.config
+        if c.learning_rate_decay_steps:  # linear in env steps; every update is n_steps * n_envs of them
+            steps = tf.cast(self.critic_optimizer.iterations * (c.n_steps * c.n_envs), tf.float32)
+            progress = tf.minimum(1.0, steps / c.learning_rate_decay_steps)
+            fraction = 1.0 - (1.0 - c.learning_rate_final_fraction) * progress
+            self.actor_optimizer.learning_rate.assign(c.actor_learning_rate * fraction)
+            self.critic_optimizer.learning_rate.assign(c.critic_learning_rate * fraction)
+        grid = tf.shape(rewards)
+        flat_obs = tf.reshape(obs, tf.concat([[-1], tf.shape(obs)[2:]], 0))
+        flat_next_obs = tf.reshape(next_obs, tf.shape(flat_obs))
+        flat_actions = tf.reshape(actions, tf.concat([[-1], tf.shape(actions)[2:]], 0))
+
+        with tf.GradientTape() as critic_tape:
+            # One critic call on both halves: the graph's op count, not its arithmetic, is an update's cost.
+            values = tf.squeeze(self.critic(tf.concat([flat_obs, flat_next_obs], 0), training=True), -1)
+            value, next_value = tf.split(values, 2)
+            advantages = gae_advantages(
+                rewards,
+                tf.reshape(tf.stop_gradient(value), grid),
+                tf.reshape(tf.stop_gradient(next_value), grid),
+                terminated,
+                done,
+                c.gamma,
+                c.gae_lambda,
+                stack=tf.stack,
+            )
+            advantages = tf.reshape(advantages, [-1])
+            returns = advantages + tf.stop_gradient(value)
+            error = returns - value
+            if c.critic_loss == "huber":
+                per_step = tf.where(tf.abs(error) < 1.0, 0.5 * tf.square(error), tf.abs(error) - 0.5)
+            else:
+                per_step = 0.5 * tf.square(error)
+            critic_loss = tf.reduce_mean(per_step)
+        critic_grads = critic_tape.gradient(critic_loss, self.critic.trainable_variables)
+        self.critic_optimizer.apply_gradients(zip(critic_grads, self.critic.trainable_variables, strict=True))
+
+        if c.normalize_advantages:
+            mean, variance = tf.nn.moments(advantages, axes=[0])
+            advantages = (advantages - mean) / (tf.sqrt(variance) + 1e-8)
+        with tf.GradientTape() as actor_tape:
+            out = self.actor(flat_obs, training=True)
+            if self.log_std is None:
+                log_prob = categorical_log_prob(out, flat_actions)
+                entropy = tf.reduce_mean(categorical_entropy(out))
+            else:
+                log_prob = gaussian_log_prob(out, self.log_std, flat_actions)
+                entropy = gaussian_entropy(self.log_std)
+            actor_loss = -tf.reduce_mean(advantages * log_prob) - c.entropy_coef * entropy
+        actor_grads = actor_tape.gradient(actor_loss, self.actor_variables)
+        self.actor_optimizer.apply_gradients(zip(actor_grads, self.actor_variables, strict=True))
+
+        return {
+            "actor_loss": actor_loss,
+            "critic_loss": critic_loss,
+            "entropy": entropy,
+            # The new weights as outputs: reading them back as variables costs ~40 us each.
+            "actor_weights": [tf.identity(w) for w in self.actor.weights],
+            "log_std": tf.identity(self.log_std) if self.log_std is not None else tf.zeros(0),
+        }
+
+    def _act_numpy(self, obs: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """Action indices (Discrete) or unclipped Gaussian samples (Box); greedy when rng is None."""
+        out = self._policy(obs)
+        if self.discrete_actions:
+            return np.argmax(out, axis=-1) if rng is None else sample_categorical(out, rng)
+        return out if rng is None else sample_gaussian(out, self._log_std, rng)
+
+    def _env_actions(self, actions: np.ndarray) -> np.ndarray:
+        space = self.action_space
+        if self.discrete_actions:
+            return actions.astype(np.int64) + space.start
+        return np.clip(actions, space.low, space.high).astype(space.dtype)
+
+    def _step(self) -> list[tuple[float, int]]:
+        """One step of every env, stored at row t of the rollout; the update runs when the rollout is full."""
+        if self.runner.obs is None:
+            self.runner.reset(self._reset_seed())
+            self.rollout.t = 0
+        obs = self.runner.obs
+        actions = self._act_numpy(obs, self.rng)
+        step = self.runner.step(self._env_actions(actions))
+        self.rollout.add(obs, actions, step, self.config.reward_scale)
+        self.num_timesteps += self.config.n_envs
+        if self.rollout.full:
+            self._learn_from_rollout()
+        return step.finished
+
+    def _learn_from_rollout(self) -> None:
+        r = self.rollout
+        bad = r.first_non_finite()
+        if bad is not None:
+            what, t = bad
+            at = self.num_timesteps - (r.n_steps - t) * r.n_envs
+            raise FloatingPointError(f"non-finite {what} from the env at step {at}: training stopped")
+        if self._update_graph is None:
+            self._update_graph = self._update.get_concrete_function()
+        batch = (r.obs, r.next_obs, r.actions, r.rewards, r.terminated, r.done)
+        result = self._update_graph(*(tf.constant(x) for x in batch))
+        losses = {k: float(result[k]) for k in ("actor_loss", "critic_loss", "entropy")}
+        networks.check_finite(self.num_timesteps, **losses)
+        self._losses = losses
+        if self.log_std is not None:
+            self._log_std = result["log_std"].numpy()
+        if self.config.normalize_observations and isinstance(self.observation_space, gym.spaces.Box):
+            self.obs_moments.update(r.obs)  # after the update: see agents/deep/normalization.py
+            self.obs_moments.write_into([self.actor, self.critic])
+            self._policy.refresh()
+        else:
+            self._policy.refresh([w.numpy() for w in result["actor_weights"]])
+        r.t = 0
+
+    def train_metrics(self) -> dict[str, float]:
+        """Losses of the last update (NaN before the first)."""
+        return dict(self._losses)
+
+    # ---- prediction -----------------------------------------------------------------------------------
+    def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        return self._env_actions(self._act_numpy(obs, None if deterministic else self.predict_rng))
+
+    # ---- saving ---------------------------------------------------------------------------------------
+    def _save(self, folder: Path) -> None:
+        self.actor.save(folder / "actor.keras")
+        self.critic.save(folder / "critic.keras")
+        np.savez(
+            folder / "optimizers.npz",
+            **networks.optimizer_arrays("actor", self.actor_optimizer),
+            **networks.optimizer_arrays("critic", self.critic_optimizer),
+        )
+        state = self.obs_moments.arrays()
+        if self.log_std is not None:
+            state["log_std"] = self.log_std.numpy()
+        np.savez(folder / "state.npz", **state)
+
+    @classmethod
+    def _read_state(cls, folder: Path) -> dict[str, Any]:
+        state = saving.load_npz(folder / "state.npz")
+        if "obs_stats" in state:  # format 1 (version 0.1): count, mean, variance as the rows of one array
+            stats = state.pop("obs_stats")
+            state.update(obs_count=stats[0, 0], obs_mean=stats[1], obs_var=stats[2])
+        if "obs_mean" not in state:
+            raise ValueError(f"{folder}/state.npz lacks the observation statistics")
+        return {
+            "actor": networks.load_model(folder / "actor.keras"),
+            "critic": networks.load_model(folder / "critic.keras"),
+            "optimizers": saving.load_npz(folder / "optimizers.npz"),
+            "state": state,
+        }
+
+    def _set_state(self, state: dict[str, Any]) -> None:
+        """Adopt the saved networks (a subclass's architecture comes back as saved), then their optimisers."""
+        extra = state["state"]
+        self.obs_moments.set_arrays(extra)
+        if self.log_std is not None:
+            if "log_std" not in extra or extra["log_std"].shape != tuple(self.log_std.shape):
+                raise ValueError("state.npz lacks a log_std of the action space's shape")
+            self.log_std.assign(extra["log_std"])
+        self.actor, self.critic = state["actor"], state["critic"]
+        self._compile()
+        arrays = state["optimizers"]
+        networks.set_optimizer_arrays("actor", self.actor_optimizer, self.actor_variables, arrays)
+        networks.set_optimizer_arrays("critic", self.critic_optimizer, self.critic.trainable_variables, arrays)

@@ -1,0 +1,60 @@
+"""ActorCritic's hyperparameters: one documented field each (`help(ActorCritic.Config)`), checked on build."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from agents import config as cfg
+
+
+@dataclass
+class ActorCriticConfig:
+    gamma: float = 0.99
+    """Discount factor."""
+    actor_learning_rate: float = 7e-4
+    """Step size of the actor's optimiser."""
+    critic_learning_rate: float = 7e-4
+    """Step size of the critic's optimiser."""
+    n_envs: int = 8
+    """Envs stepped side by side (gymnasium.vector); one update sees n_envs * n_steps transitions."""
+    n_steps: int = 5
+    """Steps of every env between two updates; also the longest n-step return."""
+    entropy_coef: float = 0.0
+    """Weight of the policy's entropy in the actor's objective (keeps it exploring)."""
+    learning_rate_decay_steps: int = 0
+    """Both learning rates fall linearly over this many env steps (0: constant), A2C's usual schedule."""
+    learning_rate_final_fraction: float = 0.1
+    """Where the decay ends, as a fraction of the starting learning rates; they stay there afterwards."""
+    gae_lambda: float = 1.0
+    """GAE's lambda: 1.0 gives n-step returns, 0.0 one-step TD errors, in between trades bias for variance."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Units of each hidden layer, actor and critic alike."""
+    activation: str = "tanh"
+    """Activation of the hidden layers (a Keras activation name)."""
+    optimizer: Literal["rmsprop", "adam"] = "rmsprop"
+    """Both networks' optimiser: RMSprop (rho 0.99, eps 1e-5, as A2C's paper and SB3) or Adam (eps 1e-5)."""
+    max_grad_norm: float = 0.5
+    """Each network's gradient is clipped to this global norm; 0 turns clipping off."""
+    critic_loss: Literal["mse", "huber"] = "mse"
+    """The critic's loss of delta: squared error / 2, or Huber (delta 1)."""
+    normalize_advantages: bool = False
+    """Standardise the advantages of each update before the actor uses them."""
+    normalize_observations: bool = False
+    """Box observations are normalised inside both models by running mean and variance, clipped to +-10."""
+    reward_scale: float = 1.0
+    """Rewards are multiplied by this for learning (episode returns are reported unscaled)."""
+    log_std_init: float = 0.0
+    """Initial log standard deviation of the Gaussian policy (Box actions)."""
+
+    def check(self) -> None:
+        name = "ActorCriticConfig"
+        cfg.positive(name, actor_learning_rate=self.actor_learning_rate)
+        cfg.positive(name, critic_learning_rate=self.critic_learning_rate, reward_scale=self.reward_scale)
+        cfg.in_unit_interval(name, gamma=self.gamma, gae_lambda=self.gae_lambda)
+        cfg.in_unit_interval(name, learning_rate_final_fraction=self.learning_rate_final_fraction)
+        cfg.non_negative(name, learning_rate_decay_steps=self.learning_rate_decay_steps)
+        cfg.positive(name, n_envs=self.n_envs, n_steps=self.n_steps)
+        cfg.non_negative(name, entropy_coef=self.entropy_coef, max_grad_norm=self.max_grad_norm)
+        cfg.layer_sizes(name, self.hidden)
+        cfg.activation(name, self.activation)

@@ -1,0 +1,236 @@
+"""DQN (Mnih et al. 2015) with the Double DQN target (van Hasselt et al. 2016) as an option.
+
+Each env step: act epsilon-greedily (epsilon linear in env steps), store the transition. Every `train_freq`
+steps after `learning_starts`: `gradient_steps` updates minimising the Huber loss between Q(s, a) and the
+target of `dqn_targets`. Every `target_update_interval` steps the target network moves to the online one
+(`tau` = 1: a copy). The loop, the replay buffer and saving are agents/deep/off_policy.py's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import keras
+import numpy as np
+import tensorflow as tf
+
+from agents import config as cfg
+from agents import saving
+from agents.base import linear_schedule
+from agents.deep import networks
+from agents.deep.off_policy import OffPolicyAgent
+from agents.deep.replay import Batch
+
+
+@dataclass
+class DQNConfig:
+    gamma: float = 0.99
+    """Discount factor."""
+    learning_rate: float = 1e-3
+    """Adam's step size."""
+    buffer_size: int = 100_000
+    """Transitions the replay buffer holds; the oldest are overwritten."""
+    batch_size: int = 64
+    """Transitions per gradient step."""
+    learning_starts: int = 1000
+    """Env steps of pure collection before the first update."""
+    train_freq: int = 4
+    """Env steps between two blocks of updates."""
+    gradient_steps: int = 1
+    """Updates per block, all run in one tf.function call."""
+    target_update_interval: int = 1000
+    """Env steps between two moves of the target network towards the online one."""
+    tau: float = 1.0
+    """How far each move goes (Polyak averaging); 1 copies the online network."""
+    epsilon_start: float = 1.0
+    """Exploration rate at step 0."""
+    epsilon_end: float = 0.05
+    """Exploration rate once the decay is over."""
+    epsilon_decay_steps: int = 10_000
+    """Env steps of the linear decay; 0 keeps epsilon_start throughout."""
+    double: bool = False
+    """Double DQN: the online network picks the next action, the target network values it."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Units of the hidden layers of build_q_network's MLP."""
+    activation: str = "relu"
+    """Activation of the hidden layers."""
+    max_grad_norm: float | None = 10.0
+    """Clip the global gradient norm to this; None does not clip."""
+
+    def check(self) -> None:
+        name = "DQNConfig"
+        cfg.positive(name, learning_rate=self.learning_rate, tau=self.tau)
+        cfg.in_unit_interval(
+            name, gamma=self.gamma, tau=self.tau, epsilon_start=self.epsilon_start, epsilon_end=self.epsilon_end
+        )
+        cfg.positive(name, buffer_size=self.buffer_size, batch_size=self.batch_size, train_freq=self.train_freq)
+        cfg.positive(name, gradient_steps=self.gradient_steps, target_update_interval=self.target_update_interval)
+        cfg.non_negative(name, learning_starts=self.learning_starts, epsilon_decay_steps=self.epsilon_decay_steps)
+        if self.max_grad_norm is not None:
+            cfg.positive(name, max_grad_norm=self.max_grad_norm)
+        cfg.layer_sizes(name, self.hidden)
+        cfg.activation(name, self.activation)
+
+
+def dqn_targets(
+    rewards: tf.Tensor,
+    terminated: tf.Tensor,
+    next_q_target: tf.Tensor,
+    next_q_online: tf.Tensor | None = None,
+    *,
+    gamma: float,
+) -> tf.Tensor:
+    """TD targets of a batch: y = r + gamma (1 - terminated) Q_target(s', a*), a* by the target network.
+
+    With `next_q_online` (Double DQN) the online network picks a* and the target network values it, which
+    removes the max operator's upward bias. Only termination stops the bootstrap, never truncation.
+    """
+    if next_q_online is None:
+        next_value = tf.reduce_max(next_q_target, axis=1)
+    else:
+        next_actions = tf.argmax(next_q_online, axis=1, output_type=tf.int32)
+        next_value = tf.gather(next_q_target, next_actions, axis=1, batch_dims=1)
+    return rewards + gamma * (1.0 - terminated) * next_value
+
+
+class DQN(OffPolicyAgent):
+    """Deep Q-learning from replay with a target network; `build_q_network` may be overridden."""
+
+    Config = DQNConfig
+    networks = {"q_network": "build_q_network"}
+    acting_network = "q_network"
+    _target_stale = False
+    """True when the online network has changed since the target last moved towards it."""
+
+    @classmethod
+    def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
+        if not isinstance(observation_space, (gym.spaces.Box, gym.spaces.Discrete)):
+            raise ValueError(f"{cls.__name__} needs a Box or Discrete observation space, got {observation_space}")
+        if not isinstance(action_space, gym.spaces.Discrete):
+            raise ValueError(f"{cls.__name__} needs a Discrete action space, got {action_space}")
+
+    @property
+    def n_actions(self) -> int:
+        return int(self.action_space.n)
+
+    def build_q_network(self) -> keras.Model:
+        """Raw observations in, Q(s, .) out: an MLP with a linear head, one output per action."""
+        inputs, x = networks.observation_input(self.observation_space)
+        x = networks.mlp(x, self.config.hidden, self.config.activation)
+        return keras.Model(inputs, networks.dense(self.n_actions, name="q_values")(x), name="q_network")
+
+    def _check_networks(self) -> None:
+        shape = tuple(self.q_network.outputs[0].shape)
+        if len(self.q_network.outputs) != 1 or shape[1:] != (self.n_actions,):
+            raise ValueError(f"the Q-network outputs shape {shape}, expected (None, {self.n_actions})")
+
+    def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
+        c = self.config
+        adam = keras.optimizers.Adam(c.learning_rate, global_clipnorm=c.max_grad_norm)
+        return {"optimizer": (adam, self.q_network.trainable_variables)}
+
+    def _compile(self) -> None:
+        c = self.config
+        block = (c.gradient_steps, c.batch_size)
+        obs_spec = tf.TensorSpec(block + self._obs_shape, tf.as_dtype(self._obs_dtype))
+        signature = Batch(
+            obs=obs_spec,
+            actions=tf.TensorSpec(block, tf.int32),
+            rewards=tf.TensorSpec(block, tf.float32),
+            next_obs=obs_spec,
+            terminated=tf.TensorSpec(block, tf.float32),
+        )
+        self._update = tf.function(self._update_step, input_signature=list(signature))
+        online, target = self.q_network, self.target_networks["q_network"]
+        self._sync_target = tf.function(
+            lambda: networks.polyak_update(online.weights, target.weights, self.config.tau)
+        )
+
+    @property
+    def epsilon(self) -> float:
+        c = self.config
+        return linear_schedule(c.epsilon_start, c.epsilon_end, c.epsilon_decay_steps, self.num_timesteps)
+
+    # ---- training -------------------------------------------------------------------------------------
+    def _update_step(self, obs, actions, rewards, next_obs, terminated) -> dict[str, Any]:
+        """`gradient_steps` updates, one minibatch per leading index: the summed loss, the weights' norm.
+
+        The norm is there because a fused MatMul+ReLU kernel can turn NaN weights into finite outputs,
+        which would hide them from the loss.
+        """
+        c = self.config
+        online, target = self.q_network, self.target_networks["q_network"]
+        optimizer = self.optimizers["optimizer"][0]
+        huber = keras.losses.Huber()
+        total_loss = tf.constant(0.0)
+        for i in tf.range(c.gradient_steps):
+            next_q_target = target(next_obs[i], training=False)
+            next_q_online = online(next_obs[i], training=False) if c.double else None
+            y = dqn_targets(rewards[i], terminated[i], next_q_target, next_q_online, gamma=c.gamma)
+            with tf.GradientTape() as tape:
+                q_taken = tf.gather(online(obs[i], training=True), actions[i], axis=1, batch_dims=1)
+                loss = huber(tf.stop_gradient(y), q_taken)
+            grads = tape.gradient(loss, online.trainable_variables)
+            optimizer.apply_gradients(zip(grads, online.trainable_variables, strict=True))
+            total_loss += loss
+        return {
+            "loss": total_loss / c.gradient_steps,
+            "weight_norm": tf.linalg.global_norm(online.trainable_variables),
+            "acting_weights": [tf.identity(w) for w in online.weights],
+        }
+
+    def _update_block(self, batch: Batch) -> dict[str, Any]:
+        self._target_stale = True
+        return self._update(*batch)
+
+    def _after_step(self) -> None:
+        if self._target_stale and self.num_timesteps % self.config.target_update_interval == 0:
+            self._sync_target()
+            self._target_stale = False
+
+    def _explore(self, obs: np.ndarray) -> int:
+        if self.rng.random() < self.epsilon:
+            return int(self.rng.integers(self.n_actions))
+        return int(np.argmax(self.acting_output(obs[None])[0]))
+
+    def _env_action(self, action: int) -> int:
+        return action + int(self.action_space.start)
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        """Q(s, .) of a batch of raw observations."""
+        return self.acting_output(obs)
+
+    # ---- prediction -----------------------------------------------------------------------------------
+    def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        greedy = np.argmax(self.q_values(obs), axis=1)
+        if not deterministic:
+            rng, eps = self.predict_rng, self.epsilon
+            for i in range(len(greedy)):
+                if rng.random() < eps:
+                    greedy[i] = rng.integers(self.n_actions)
+        return greedy.astype(np.int64) + int(self.action_space.start)
+
+    # ---- saving ---------------------------------------------------------------------------------------
+    def _extra_state(self) -> dict[str, np.ndarray]:
+        return {"target_stale": np.asarray(self._target_stale)}
+
+    def _set_extra_state(self, arrays: dict[str, np.ndarray]) -> None:
+        self._target_stale = bool(arrays.get("target_stale", False))
+
+    @classmethod
+    def _read_state(cls, folder: Path) -> dict[str, Any]:
+        if not (folder / "target.npz").is_file():
+            return super()._read_state(folder)
+        # Format 1 (version 0.1): target.npz ("w/i", "stale") and optimizer.npz ("adam/i").
+        target = saving.load_npz(folder / "target.npz", ("stale",))
+        optimizer = saving.load_npz(folder / "optimizer.npz")
+        return {
+            "online": {"q_network": networks.load_model(folder / "q_network.keras")},
+            "targets": {k.replace("w/", "q_network/"): v for k, v in target.items() if k != "stale"},
+            "optimizers": {k.replace("adam/", "optimizer/"): v for k, v in optimizer.items()},
+            "replay": saving.load_npz(folder / "replay.npz"),
+            "extra": {"target_stale": target["stale"]},
+        }

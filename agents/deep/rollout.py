@@ -1,0 +1,133 @@
+"""Several envs stepped together, and the fixed-size rollout an on-policy update learns from.
+
+gymnasium 1.x vector envs reset a finished env on their own, by default on the NEXT step (that step
+ignores its action). We make every vector env with the same-step autoreset instead: the step that ends an
+episode returns the first observation of the next one, and the true final observation in
+info["final_obs"]. Each stored transition therefore carries the observation the env really reached as its
+s', so no transition crosses an episode boundary and a truncated episode bootstraps from its true end.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+
+@dataclass
+class VectorStep:
+    """What one step of every env gave."""
+
+    next_obs: np.ndarray
+    """s' of each transition: the final observation where an episode ended."""
+    rewards: np.ndarray
+    terminated: np.ndarray
+    done: np.ndarray
+    """terminated or truncated: the episode ended (and the env has already started the next one)."""
+    finished: list[tuple[float, int]]
+    """(return, length) of the episodes that ended in this step, in env order."""
+
+
+def make_vector_env(env: gym.Env, n_envs: int) -> gym.vector.VectorEnv:
+    """`n_envs` copies of `env` with same-step autoreset, made from its spec where it has one (so its id
+    and keyword arguments, a RobotMaze map say, carry over), else deep copies of the env itself."""
+    mode = {"autoreset_mode": AutoresetMode.SAME_STEP}
+    spec = getattr(env, "spec", None)
+    if spec is None or spec.entry_point is None:
+        copies = [copy.deepcopy(env) for _ in range(n_envs)]
+        return gym.vector.SyncVectorEnv([lambda e=e: e for e in copies], **mode)
+    spec = dataclasses.replace(spec, kwargs={k: v for k, v in spec.kwargs.items() if k != "render_mode"})
+    return gym.make_vec(spec, n_envs, vectorization_mode="sync", vector_kwargs=mode)
+
+
+class VectorRunner:
+    """The vector env and the episodes in progress; `obs` is None until the first reset."""
+
+    def __init__(self, env: gym.Env, n_envs: int) -> None:
+        self.env, self.n_envs = env, n_envs
+        self.venv: gym.vector.VectorEnv | None = None
+        self.obs: np.ndarray | None = None
+
+    def reset(self, seed: int) -> None:
+        if self.venv is None:
+            self.venv = make_vector_env(self.env, self.n_envs)
+        self.obs, _ = self.venv.reset(seed=seed)
+        self.returns = np.zeros(self.n_envs)
+        self.lengths = np.zeros(self.n_envs, np.int64)
+
+    def step(self, actions: np.ndarray) -> VectorStep:
+        obs, rewards, terminated, truncated, info = self.venv.step(actions)
+        rewards = np.asarray(rewards, np.float64)
+        terminated = np.asarray(terminated, bool)
+        done = terminated | np.asarray(truncated, bool)
+        next_obs = obs
+        finished = []
+        self.returns += rewards
+        self.lengths += 1
+        if done.any():
+            next_obs = obs.copy()
+            for i in np.flatnonzero(done):
+                next_obs[i] = info["final_obs"][i]
+                finished.append((float(self.returns[i]), int(self.lengths[i])))
+                self.returns[i], self.lengths[i] = 0.0, 0
+        self.obs = obs
+        return VectorStep(next_obs, rewards, terminated, done, finished)
+
+
+class Rollout:
+    """Preallocated arrays of n_steps x n_envs transitions; row `t` is the next to fill."""
+
+    def __init__(self, n_steps: int, n_envs: int, observation_space: gym.Space, action_space: gym.Space):
+        self.n_steps, self.n_envs = n_steps, n_envs
+        discrete_obs = isinstance(observation_space, gym.spaces.Discrete)
+        self.obs_shape = () if discrete_obs else tuple(observation_space.shape)
+        self.obs_dtype = np.int64 if discrete_obs else np.float32
+        if isinstance(action_space, gym.spaces.Discrete):
+            self.action_shape, self.action_dtype = (), np.int64
+        else:
+            self.action_shape, self.action_dtype = tuple(action_space.shape), np.float32
+        grid = (n_steps, n_envs)
+        self.obs = np.zeros((*grid, *self.obs_shape), self.obs_dtype)
+        self.next_obs = np.zeros_like(self.obs)
+        self.actions = np.zeros(grid + self.action_shape, self.action_dtype)
+        self.rewards = np.zeros(grid, np.float32)
+        self.terminated = np.zeros(grid, np.float32)
+        self.done = np.zeros(grid, np.float32)
+        self.t = 0
+
+    @property
+    def full(self) -> bool:
+        return self.t == self.n_steps
+
+    def add(self, obs: np.ndarray, actions: np.ndarray, step: VectorStep, reward_scale: float) -> None:
+        t = self.t
+        self.obs[t] = obs
+        self.next_obs[t] = step.next_obs
+        self.actions[t] = actions
+        self.rewards[t] = step.rewards * reward_scale
+        self.terminated[t] = step.terminated
+        self.done[t] = step.done
+        self.t = t + 1
+
+    def first_non_finite(self) -> tuple[str, int] | None:
+        """("observation" or "reward", row) of the earliest non-finite number the envs gave, else None.
+
+        Row t of `rewards` and `next_obs` came from step t; `obs` only repeats them (or holds a reset's
+        observation), so it is looked at last.
+        """
+        checks = [("reward", self.rewards)]
+        if self.obs_dtype == np.float32:
+            checks += [("observation", self.next_obs), ("observation", self.obs)]
+        found = []
+        for what, array in checks:
+            rows = ~np.isfinite(array.reshape(self.n_steps, -1)).all(axis=1)
+            if rows.any():
+                found.append((int(np.argmax(rows)), what))
+        if not found:
+            return None
+        row, what = min(found, key=lambda item: item[0])  # min keeps the first of equal rows
+        return what, row
