@@ -225,7 +225,9 @@ class Agent:
         config = read_config(folder)
         saved = config["class"]
         if cls is Agent:
-            raise TypeError("Agent.load: call load_agent(path), or the .load(path) of the saved agent's class")
+            raise TypeError(
+                "Agent.load: call load_agent(path), or the .load(path) of the saved agent's class"
+            )
         if saved != cls.__name__:
             raise ValueError(f"the save at {folder} holds a {saved}, not a {cls.__name__}")
         if env is None:

@@ -6,12 +6,10 @@ import gymnasium as gym
 import keras
 import numpy as np
 import pytest
-import tensorflow as tf
 
 import envs  # registers RobotMaze-v0; solve, policy_evaluation
 from agents import evaluate, load_agent, make_agent
-from agents.actor_critic import ActorCritic
-from agents.optim import apply_fused
+from agents.deep.actor_critic import ActorCritic
 
 
 class Counter(gym.Env):
@@ -43,13 +41,14 @@ class NaNReward(Counter):
 
 
 class LayerNormActor(ActorCritic):
-    """A subclass with its own actor: relu, one layer, and a LayerNormalization unknown to the numpy pass."""
+    """A subclass with its own actor: relu, a LayerNormalization, and a skip connection (not a chain)."""
 
     def build_actor(self) -> keras.Model:
         inputs, x = self.observation_input()
-        x = keras.layers.Dense(32, activation="relu")(x)
-        x = keras.layers.LayerNormalization()(x)
-        return keras.Model(inputs, keras.layers.Dense(int(self.action_space.n), name="logits")(x))
+        h = keras.layers.Dense(32, activation="relu")(x)
+        h = keras.layers.LayerNormalization()(h)
+        h = keras.layers.Concatenate()([h, x])
+        return keras.Model(inputs, keras.layers.Dense(int(self.action_space.n), name="logits")(h))
 
 
 def same_weights(a: keras.Model, b: keras.Model) -> bool:
@@ -135,7 +134,7 @@ def test_saved_actor_loads_in_plain_keras_with_the_same_argmax(tmp_path):
 
 def test_subclass_with_its_own_actor_trains_saves_and_loads(tmp_path):
     agent = LayerNormActor("CartPole-v1", seed=0, n_envs=4, n_steps=5)
-    assert agent._policy.ops is None  # not a chain the numpy pass knows: it runs the model traced instead
+    assert not agent._policy.in_numpy  # not a chain: it runs the model itself, traced
     before = agent.actor.get_weights()
     agent.learn(1000)
     assert not all(np.array_equal(x, y) for x, y in zip(before, agent.actor.get_weights(), strict=True))
@@ -163,7 +162,7 @@ def test_continuous_actions_stay_inside_the_bounds_and_obs_are_normalised(tmp_pa
         actions.shape == (256, 1) and actions.min() >= -2.0 and actions.max() <= 2.0
     )  # ...the env never does
     assert agent.action_space.contains(agent.predict(obs[0]))
-    assert agent.obs_stats[0, 0] > 0 and abs(agent.obs_stats[1, 2]) < 8  # running statistics were collected
+    assert agent.obs_moments.count > 0 and abs(agent.obs_moments.mean[2]) < 8  # running statistics collected
     np.testing.assert_allclose(agent._policy(obs), agent.actor(obs).numpy(), rtol=1e-4, atol=1e-5)
     agent.save(tmp_path / "pend")
     actor = keras.saving.load_model(tmp_path / "pend" / "actor.keras", safe_mode=True)
@@ -171,66 +170,38 @@ def test_continuous_actions_stay_inside_the_bounds_and_obs_are_normalised(tmp_pa
         np.clip(actor.predict(obs, verbose=0), -2, 2), agent.predict(obs), rtol=1e-5, atol=1e-5
     )
     loaded = ActorCritic.load(tmp_path / "pend")
-    np.testing.assert_array_equal(loaded.obs_stats, agent.obs_stats)
+    np.testing.assert_array_equal(loaded.obs_moments.mean, agent.obs_moments.mean)
+    np.testing.assert_array_equal(loaded.obs_moments.var, agent.obs_moments.var)
     np.testing.assert_array_equal(loaded.log_std.numpy(), agent.log_std.numpy())
 
 
-@pytest.mark.parametrize("vectorization", ["sync", "native"])
-def test_no_stored_transition_crosses_an_episode_boundary(vectorization):
-    if vectorization == "sync":
-        agent = ActorCritic(Counter(), seed=0, n_envs=2, n_steps=40)
-    else:
-        agent = ActorCritic(
-            gym.make("CartPole-v1", max_episode_steps=7), seed=0, n_envs=3, n_steps=40, vectorization="native"
-        )
-    agent.learn(agent.config.n_envs * 25)  # 25 rows of the rollout (more where steps are masked), no update
+def test_no_stored_transition_crosses_an_episode_boundary():
+    agent = ActorCritic(Counter(), seed=0, n_envs=2, n_steps=40)
+    agent.learn(agent.config.n_envs * 25)  # 25 rows of the rollout, no update yet
     r = agent.rollout
     n = r.t
-    assert 25 <= n < r.n_steps
-    obs, nxt, done, term, mask = r.obs[:n], r.next_obs[:n], r.done[:n], r.terminated[:n], r.mask[:n]
-    real = mask > 0
-    if vectorization == "sync":
-        assert real.all()
-        # s' is always the step after s in the same episode, the final state included.
-        np.testing.assert_array_equal(nxt[..., 0], obs[..., 0])
-        np.testing.assert_array_equal(nxt[..., 1], obs[..., 1] + 1)
-        # Truncations bootstrap from their true final observation, terminations do not bootstrap.
-        truncated = (done > 0) & (term == 0)
-        assert truncated.any() and (nxt[..., 1][truncated] == 5).all()
-        assert (term > 0).any() and (nxt[..., 1][term > 0] == 3).all()
-        odd = nxt[..., 0] % 2 == 1
-        assert ((done > 0) == ((odd & (nxt[..., 1] == 3)) | (~odd & (nxt[..., 1] == 5)))).all()
-    else:
-        # CartPole's own vector env resets on the step after an episode ends: that step is masked out.
-        assert (~real).any() and (done[:-1][real[:-1]] > 0).sum() == (~real[1:]).sum()
-        assert agent.num_timesteps == int(real.sum())
-        # Within an episode s'_t is s_{t+1}; a step that ended the episode holds its true final state.
-        linked = real[:-1] & (done[:-1] == 0)
-        np.testing.assert_array_equal(nxt[:-1][linked], obs[1:][linked])
-        ended = real[:-1] & (done[:-1] > 0)
-        np.testing.assert_array_equal(obs[1:][ended], nxt[:-1][ended])  # the reset step starts from it
-        assert agent.episode_lengths and max(agent.episode_lengths) <= 7
+    assert n == 25
+    obs, nxt, done, term = r.obs[:n], r.next_obs[:n], r.done[:n], r.terminated[:n]
+    # s' is always the step after s in the same episode, the final state included: the vector env resets
+    # in the step that ends an episode (same-step autoreset), and s' comes from info["final_obs"].
+    np.testing.assert_array_equal(nxt[..., 0], obs[..., 0])
+    np.testing.assert_array_equal(nxt[..., 1], obs[..., 1] + 1)
+    # Truncations bootstrap from their true final observation, terminations do not bootstrap.
+    truncated = (done > 0) & (term == 0)
+    assert truncated.any() and (nxt[..., 1][truncated] == 5).all()
+    assert (term > 0).any() and (nxt[..., 1][term > 0] == 3).all()
+    odd = nxt[..., 0] % 2 == 1
+    assert ((done > 0) == ((odd & (nxt[..., 1] == 3)) | (~odd & (nxt[..., 1] == 5)))).all()
+    # The row after an ended episode starts the next one at step 0.
+    ended = done[:-1] > 0
+    assert (obs[1:][ended][..., 1] == 0).all()
+    assert agent.episode_lengths[:4] == [3, 3, 5, 5]
 
 
 def test_non_finite_rewards_are_refused_naming_the_step():
     agent = ActorCritic(NaNReward(), seed=0, n_envs=2, n_steps=4)
     with pytest.raises(FloatingPointError, match="reward from the env at step 2"):
         agent.learn(8)
-
-
-def test_fused_optimizer_step_matches_keras():
-    for name in ("rmsprop", "adam"):
-        agent = ActorCritic("CartPole-v1", seed=0, optimizer=name, hidden=(8,))
-        variables = agent.critic.trainable_variables
-        grads = [tf.random.stateless_normal(v.shape, (1, i)) for i, v in enumerate(variables)]
-        reference = ActorCritic("CartPole-v1", seed=0, optimizer=name, hidden=(8,))
-        for _ in range(3):
-            apply_fused(agent.critic_optimizer, grads, variables, agent._scratch)
-            reference.critic_optimizer.apply_gradients(
-                zip(grads, reference.critic.trainable_variables, strict=True)
-            )
-        for a, b in zip(variables, reference.critic.trainable_variables, strict=True):
-            np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-5, atol=1e-6)
 
 
 def test_bad_hyperparameters_and_spaces_are_refused():
@@ -242,7 +213,7 @@ def test_bad_hyperparameters_and_spaces_are_refused():
     env.action_space = gym.spaces.MultiDiscrete([2, 2])
     with pytest.raises(ValueError, match="MultiDiscrete"):
         ActorCritic(env)
-    with pytest.raises(ValueError, match="native"):
+    with pytest.raises(TypeError, match="vectorization"):
         ActorCritic("Pendulum-v1", vectorization="native")
 
 

@@ -6,12 +6,11 @@ import gymnasium as gym
 import keras
 import numpy as np
 import pytest
+from agents.deep.replay import ReplayBuffer
+from agents.deep.dqn import DQN, dqn_targets
 
 import envs
 from agents import evaluate, preset
-from agents.buffers import ReplayBuffer
-from agents.dqn import DQN
-from agents.targets import dqn_targets
 
 FAST = dict(
     learning_starts=200,
@@ -74,7 +73,7 @@ def test_cartpole_short_run_clearly_improves():
     # a random policy averages about 22; seeds 0-3 give 149, 203, 214, 105 here (greedy DQN oscillates early)
     assert np.mean(returns) > 90, returns
     assert np.mean(agent.episode_returns[-10:]) > 75  # and so does the epsilon-greedy behaviour: 150
-    assert agent._update_block.experimental_get_tracing_count() == 1  # 28 update blocks, one trace
+    assert agent._update.experimental_get_tracing_count() == 1  # 28 update blocks, one trace
 
 
 def test_maze_greedy_policy_earns_the_exact_optimum():
@@ -130,7 +129,7 @@ def test_save_round_trip_and_two_loads_train_alike(tmp_path):
     assert_same_weights(first.target_q_network, second.target_q_network)
     assert first.episode_returns == second.episode_returns
     assert not np.array_equal(weights(first.q_network)[0], weights(agent.q_network)[0])  # it did train on
-    assert first._update_block.experimental_get_tracing_count() == 1
+    assert first._update.experimental_get_tracing_count() == 1
 
 
 def test_same_seed_same_networks_and_training():
@@ -166,7 +165,9 @@ class LayerNormDQN(DQN):
 
 def test_subclass_with_its_own_network_trains_saves_and_loads(tmp_path):
     agent = LayerNormDQN("CartPole-v1", seed=6, **FAST).learn(500)
-    assert not agent._q_forward.in_numpy and int(agent.optimizer.iterations) > 0
+    assert agent._acting.in_numpy and int(agent.optimizer.iterations) > 0  # a chain numpy reproduces
+    probe = np.random.default_rng(3).normal(size=(7, 4)).astype(np.float32)
+    np.testing.assert_allclose(agent.q_values(probe), agent.q_network(probe).numpy(), rtol=1e-5, atol=1e-5)
     agent.save(tmp_path / "custom")
     loaded = LayerNormDQN.load(tmp_path / "custom")
     assert type(loaded) is LayerNormDQN
@@ -184,7 +185,7 @@ def test_subclass_with_its_own_network_trains_saves_and_loads(tmp_path):
 def test_predict_greedy_and_epsilon_greedy_streams():
     agent = DQN("CartPole-v1", seed=7, **FAST).learn(300)
     obs = np.random.default_rng(2).normal(size=(6, 4)).astype(np.float32)
-    assert agent._q_forward.in_numpy  # the numpy twin acts, and after training it still is the network
+    assert agent._acting.in_numpy  # the numpy twin acts, and after training it still is the network
     np.testing.assert_allclose(agent.q_values(obs), agent.q_network(obs).numpy(), rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(agent.predict(obs), np.argmax(agent.q_network(obs).numpy(), axis=1))
     before = agent.rng.bit_generator.state
@@ -199,7 +200,7 @@ class NaNObservation(gym.ObservationWrapper):
 
 
 def test_non_finite_inputs_and_losses_are_refused():
-    with pytest.raises(ValueError, match="non-finite observation"):
+    with pytest.raises(FloatingPointError, match="non-finite observation at step 0"):
         DQN(NaNObservation(gym.make("CartPole-v1")), seed=0, **FAST).learn(10)
     agent = DQN("CartPole-v1", seed=0, **FAST).learn(200)
     agent.replay_buffer.rewards[:] = np.nan  # what a corrupted buffer would feed the update

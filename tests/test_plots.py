@@ -1,4 +1,4 @@
-"""The library pieces behind train.py's run folder: Monitor's metrics.csv and the figures of agents.plots."""
+"""The harness pieces behind train.py's run folder: a Session's metrics.csv and the figures."""
 
 from __future__ import annotations
 
@@ -12,8 +12,11 @@ from PIL import Image
 
 import envs
 from agents import QLearning, TabularActorCritic
-from agents.monitor import COLUMNS, Monitor
-from agents.plots import _maze_states, episode_gif, learning_curve, policy_map, running_mean, state_values
+from experiment.figures import learning_curve, running_mean
+from experiment.logs import COLUMNS
+from experiment.maze_figures import _maze_states, policy_map, state_values
+from experiment.playback import episode_gif
+from experiment.training import Session
 
 
 def test_running_mean_matches_the_definition() -> None:
@@ -60,13 +63,13 @@ def test_policy_map_of_the_exact_solution(tmp_path: Path) -> None:
         assert image.format == "PNG" and image.size[0] > 300
 
 
-def test_monitor_rows_and_learning_curve(tmp_path: Path) -> None:
+def test_session_rows_and_learning_curve(tmp_path: Path) -> None:
     agent = QLearning("FrozenLake-v1", seed=0)
-    with Monitor(tmp_path, agent, tensorboard=False) as monitor:
-        agent.learn(300, callback=monitor)
-        monitor.log_eval(agent, [0.0, 1.0])
-    with Monitor(tmp_path, agent, tensorboard=False) as monitor:  # a second session appends
-        agent.learn(200, callback=monitor)
+    with Session(tmp_path, agent, tensorboard=False) as session:
+        agent.learn(300, callback=session)
+        session.log_eval(agent, [0.0, 1.0])
+    with Session(tmp_path, agent, tensorboard=False) as session:  # a second session appends
+        agent.learn(200, callback=session)
     with (tmp_path / "metrics.csv").open(newline="") as f:
         reader = csv.DictReader(f)
         assert tuple(reader.fieldnames) == COLUMNS
@@ -80,14 +83,14 @@ def test_monitor_rows_and_learning_curve(tmp_path: Path) -> None:
         assert image.format == "PNG"
 
 
-def test_monitor_drops_rows_past_the_agent_it_resumes(tmp_path: Path) -> None:
+def test_session_drops_rows_past_the_agent_it_resumes(tmp_path: Path) -> None:
     agent = QLearning("FrozenLake-v1", seed=0)
     agent.learn(100)
     agent.save(tmp_path / "save")
-    with Monitor(tmp_path, agent, tensorboard=False) as monitor:
-        agent.learn(400, callback=monitor)
+    with Session(tmp_path, agent, tensorboard=False) as session:
+        agent.learn(400, callback=session)
     older = QLearning.load(tmp_path / "save")
-    Monitor(tmp_path, older, tensorboard=False).close()
+    Session(tmp_path, older, tensorboard=False).close()
     with (tmp_path / "metrics.csv").open(newline="") as f:
         assert all(int(r["step"]) <= 100 for r in csv.DictReader(f))
 

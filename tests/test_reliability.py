@@ -79,10 +79,10 @@ def hostile_actor_save(source: Path, folder: Path, marker: Path) -> Path:
         ("ActorCritic", "state.npz", "truncate"),
         ("DQN", "q_network.keras", "truncate"),
         ("DQN", "q_network.keras", "missing"),
-        ("DQN", "optimizer.npz", "truncate"),
+        ("DQN", "optimizers.npz", "truncate"),
         ("DQN", "replay.npz", "truncate"),
         ("DQN", "replay.npz", "garbage"),
-        ("DQN", "target.npz", "truncate"),
+        ("DQN", "targets.npz", "truncate"),
     ],
 )
 def test_a_damaged_file_is_refused_by_name(saves, tmp_path, agent: str, file: str, damage: str) -> None:
@@ -167,8 +167,8 @@ class NaNAt(gym.Env):
 @pytest.mark.parametrize(
     ("agent", "network", "says"),
     [
-        ("ActorCritic", "actor", "non-finite loss at step 10: training stopped"),  # the first update
-        ("ActorCritic", "critic", "non-finite loss at step 10: training stopped"),
+        ("ActorCritic", "actor", "non-finite actor_loss at step 10: training stopped"),  # the first update
+        ("ActorCritic", "critic", "non-finite critic_loss at step 10: training stopped"),
         ("DQN", "q_network", "non-finite weight_norm at step 110: training stopped"),  # the first block
     ],
 )
@@ -184,7 +184,7 @@ def test_nan_from_the_env_is_refused_naming_the_step() -> None:
     """(ActorCritic's NaN reward and DQN's NaN observation are in their own test files.)"""
     with pytest.raises(FloatingPointError, match=r"non-finite observation from the env at step \d+"):
         build("ActorCritic", NaNAt("observation"), n_envs=1).learn(20)
-    with pytest.raises(ValueError, match="non-finite reward nan at step 2"):
+    with pytest.raises(FloatingPointError, match="non-finite reward nan at step 2"):
         build("DQN", NaNAt("reward")).learn(20)
 
 
@@ -194,7 +194,7 @@ def test_a_nan_observation_and_a_nan_reward_of_one_env_step_name_the_same_step()
         with pytest.raises(FloatingPointError) as error:
             build("ActorCritic", NaNAt(what), n_envs=1).learn(20)
         said[what] = re.search(r"at step (\d+)", str(error.value)).group(1)
-    with pytest.raises(ValueError, match="at step 2"):  # DQN: the step counter before that env step
+    with pytest.raises(FloatingPointError, match="at step 2"):  # DQN: the step counter before that env step
         build("DQN", NaNAt("observation")).learn(20)
     assert said == {"reward": "2", "observation": "2"}
 
@@ -241,8 +241,8 @@ def test_a_load_restores_optimisers_and_counters(tmp_path, agent: str, extra: di
     assert loaded.rng.bit_generator.state == learner.rng.bit_generator.state
     assert loaded.predict_rng.bit_generator.state == learner.predict_rng.bit_generator.state
     if agent == "ActorCritic":
-        np.testing.assert_array_equal(loaded.obs_stats, learner.obs_stats)
-        assert loaded.obs_stats[0, 0] == 200
+        np.testing.assert_array_equal(loaded.obs_moments.mean, learner.obs_moments.mean)
+        assert loaded.obs_moments.count == learner.obs_moments.count == 200
     else:
         assert len(loaded.replay_buffer) == len(learner.replay_buffer) == 300
     first, second = type(learner).load(tmp_path / "s"), type(learner).load(tmp_path / "s")

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 import tensorflow as tf
-
-from agents.returns import gae_advantages, n_step_targets, td_errors
+from agents.deep.returns import gae_advantages, n_step_targets, td_errors
 
 
 def random_rollout(seed: int, n_steps: int = 7, n_envs: int = 3):

@@ -52,7 +52,7 @@ def test_local_sweep_writes_a_run_folder_per_seed_and_a_summary(local_sweep) -> 
     assert set(result) >= {"seeds", "aggregate", "out"}
     assert [r["seed"] for r in result["seeds"]] == [0, 1, 2, 3]
     assert all(r["ok"] and r["num_timesteps"] == 3000 for r in result["seeds"])
-    assert set(result["aggregate"]) == {"n", "mean", "median", "iqm", "ci95_low", "ci95_high"}
+    assert set(result["aggregate"]) == {"n", "mean", "median", "iqm", "ci95_low", "ci95_high", "min", "max"}
     means = [r["mean_return"] for r in result["seeds"]]
     assert result["aggregate"]["mean"] == pytest.approx(np.mean(means))
     assert json.loads((out / "summary.json").read_text())["seeds"] == result["seeds"]

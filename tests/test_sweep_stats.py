@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from agents.sweep import aggregate, bootstrap_ci, iqm, parse_grid, parse_seeds, point_name
+from experiment.stats import aggregate, bootstrap_ci, iqm
+from experiment.sweep import parse_grid, parse_seeds, point_name
 
 
 def test_parse_seeds() -> None:

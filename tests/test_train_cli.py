@@ -140,19 +140,18 @@ def test_resume_continues_from_the_newest_save_and_appends(
 
 
 def test_find_save_prefers_the_newer_of_model_and_checkpoint(tmp_path: Path) -> None:
-    sys.path.insert(0, str(REPO))
-    import train
     from agents import QLearning
+    from agents.saving import resolve_save
 
     agent = QLearning("FrozenLake-v1", seed=1)
     agent.learn(100)
     agent.save(tmp_path / "model")
     agent.learn(100)
     agent.save(tmp_path / "checkpoint")
-    assert train.find_save(tmp_path) == tmp_path / "checkpoint"
+    assert resolve_save(tmp_path) == tmp_path / "checkpoint"
     agent.save(tmp_path / "model")
-    assert train.find_save(tmp_path) == tmp_path / "model"  # a tie goes to the final save
-    assert train.find_save(tmp_path / "checkpoint") == tmp_path / "checkpoint"  # a bare save
+    assert resolve_save(tmp_path) == tmp_path / "model"  # a tie goes to the final save
+    assert resolve_save(tmp_path / "checkpoint") == tmp_path / "checkpoint"  # a bare save
 
 
 def test_evaluate_prints_a_table_renders_and_writes_a_gif(

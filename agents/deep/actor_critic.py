@@ -13,7 +13,7 @@ names the env step), the losses after every update.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import keras
@@ -42,15 +42,21 @@ class ActorCritic(Agent):
     """A2C with separate actor and critic networks; Discrete or Box observations and actions."""
 
     Config = ActorCriticConfig
-    retired_hyperparameters = {"vectorization": "sync"}  # 0.1's "native" mode (next-step autoreset) is gone
+    retired_hyperparameters: ClassVar[dict[str, Any]] = {
+        "vectorization": "sync"
+    }  # 0.1's "native" mode (next-step autoreset) is gone
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
         if not isinstance(observation_space, (gym.spaces.Box, gym.spaces.Discrete)):
-            raise ValueError(f"{cls.__name__} needs a Box or Discrete observation space, got {observation_space}")
+            raise ValueError(
+                f"{cls.__name__} needs a Box or Discrete observation space, got {observation_space}"
+            )
         if isinstance(action_space, gym.spaces.Box):
             if len(action_space.shape) != 1:
-                raise ValueError(f"{cls.__name__} needs a one-dimensional Box action space, got {action_space}")
+                raise ValueError(
+                    f"{cls.__name__} needs a one-dimensional Box action space, got {action_space}"
+                )
         elif not isinstance(action_space, gym.spaces.Discrete):
             raise ValueError(f"{cls.__name__} needs a Discrete or Box action space, got {action_space}")
 
@@ -142,10 +148,10 @@ class ActorCritic(Agent):
 
     # ---- training -------------------------------------------------------------------------------------
     def _update_step(self, obs, next_obs, actions, rewards, terminated, done) -> dict[str, Any]:
-        """One A2C update from a rollout (time-major (n_steps, n_envs) arrays); losses and new actor weights."""
+        """One A2C update from a rollout (time-major: n_steps x n_envs); losses and the new actor weights."""
         c = self.config
-        if c.learning_rate_decay_steps:  # linear in env steps; every update is n_steps * n_envs of them
-            steps = tf.cast(self.critic_optimizer.iterations * (c.n_steps * c.n_envs), tf.float32)
+        if c.learning_rate_decay_steps:  # linear in env steps, counted to the end of this rollout
+            steps = tf.cast((self.critic_optimizer.iterations + 1) * (c.n_steps * c.n_envs), tf.float32)
             progress = tf.minimum(1.0, steps / c.learning_rate_decay_steps)
             fraction = 1.0 - (1.0 - c.learning_rate_final_fraction) * progress
             self.actor_optimizer.learning_rate.assign(c.actor_learning_rate * fraction)
@@ -242,7 +248,7 @@ class ActorCritic(Agent):
             self._update_graph = self._update.get_concrete_function()
         batch = (r.obs, r.next_obs, r.actions, r.rewards, r.terminated, r.done)
         result = self._update_graph(*(tf.constant(x) for x in batch))
-        losses = {k: float(result[k]) for k in ("actor_loss", "critic_loss", "entropy")}
+        losses = {k: float(result[k]) for k in ("critic_loss", "actor_loss", "entropy")}
         networks.check_finite(self.num_timesteps, **losses)
         self._losses = losses
         if self.log_std is not None:
@@ -304,4 +310,6 @@ class ActorCritic(Agent):
         self._compile()
         arrays = state["optimizers"]
         networks.set_optimizer_arrays("actor", self.actor_optimizer, self.actor_variables, arrays)
-        networks.set_optimizer_arrays("critic", self.critic_optimizer, self.critic.trainable_variables, arrays)
+        networks.set_optimizer_arrays(
+            "critic", self.critic_optimizer, self.critic.trainable_variables, arrays
+        )

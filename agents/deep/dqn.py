@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import keras
@@ -64,11 +64,21 @@ class DQNConfig:
         name = "DQNConfig"
         cfg.positive(name, learning_rate=self.learning_rate, tau=self.tau)
         cfg.in_unit_interval(
-            name, gamma=self.gamma, tau=self.tau, epsilon_start=self.epsilon_start, epsilon_end=self.epsilon_end
+            name,
+            gamma=self.gamma,
+            tau=self.tau,
+            epsilon_start=self.epsilon_start,
+            epsilon_end=self.epsilon_end,
         )
-        cfg.positive(name, buffer_size=self.buffer_size, batch_size=self.batch_size, train_freq=self.train_freq)
-        cfg.positive(name, gradient_steps=self.gradient_steps, target_update_interval=self.target_update_interval)
-        cfg.non_negative(name, learning_starts=self.learning_starts, epsilon_decay_steps=self.epsilon_decay_steps)
+        cfg.positive(
+            name, buffer_size=self.buffer_size, batch_size=self.batch_size, train_freq=self.train_freq
+        )
+        cfg.positive(
+            name, gradient_steps=self.gradient_steps, target_update_interval=self.target_update_interval
+        )
+        cfg.non_negative(
+            name, learning_starts=self.learning_starts, epsilon_decay_steps=self.epsilon_decay_steps
+        )
         if self.max_grad_norm is not None:
             cfg.positive(name, max_grad_norm=self.max_grad_norm)
         cfg.layer_sizes(name, self.hidden)
@@ -100,7 +110,7 @@ class DQN(OffPolicyAgent):
     """Deep Q-learning from replay with a target network; `build_q_network` may be overridden."""
 
     Config = DQNConfig
-    networks = {"q_network": "build_q_network"}
+    networks: ClassVar[dict[str, str]] = {"q_network": "build_q_network"}
     acting_network = "q_network"
     _target_stale = False
     """True when the online network has changed since the target last moved towards it."""
@@ -108,13 +118,23 @@ class DQN(OffPolicyAgent):
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
         if not isinstance(observation_space, (gym.spaces.Box, gym.spaces.Discrete)):
-            raise ValueError(f"{cls.__name__} needs a Box or Discrete observation space, got {observation_space}")
+            raise ValueError(
+                f"{cls.__name__} needs a Box or Discrete observation space, got {observation_space}"
+            )
         if not isinstance(action_space, gym.spaces.Discrete):
             raise ValueError(f"{cls.__name__} needs a Discrete action space, got {action_space}")
 
     @property
     def n_actions(self) -> int:
         return int(self.action_space.n)
+
+    @property
+    def target_q_network(self) -> keras.Model:
+        return self.target_networks["q_network"]
+
+    @property
+    def optimizer(self) -> keras.optimizers.Optimizer:
+        return self.optimizers["optimizer"][0]
 
     def build_q_network(self) -> keras.Model:
         """Raw observations in, Q(s, .) out: an MLP with a linear head, one output per action."""

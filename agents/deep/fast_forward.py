@@ -43,12 +43,13 @@ class FastForward:
         self.model = model
         self.weights = list(model.weights)
         self.arrays: list[np.ndarray] = [np.asarray(w.numpy()) for w in self.weights]
-        spec = model.inputs[0]
-        signature = [tf.TensorSpec((None, *spec.shape[1:]), spec.dtype)]
-        self._traced = tf.function(lambda x: model(x, training=False), input_signature=signature)
         self.ops = _chain(model, {id(w): i for i, w in enumerate(self.weights)})
         if self.ops is not None and not self._matches(observation_space):
             self.ops = None
+        if self.ops is None:  # traced once: the input signature leaves the batch size open
+            spec = model.inputs[0]
+            signature = [tf.TensorSpec((None, *spec.shape[1:]), spec.dtype)]
+            self._traced = tf.function(lambda x: model(x, training=False), input_signature=signature)
 
     @property
     def in_numpy(self) -> bool:
@@ -59,14 +60,16 @@ class FastForward:
         if len(self.model.inputs) != 1 or len(self.model.outputs) != 1:
             return False
         probe = _probe(space)
-        expected = self._traced(probe).numpy()
+        expected = np.asarray(self.model(probe, training=False))
         got = self(probe)
         return got.shape == expected.shape and bool(np.allclose(got, expected, rtol=1e-5, atol=1e-5))
 
     def refresh(self, arrays: list[np.ndarray] | None = None) -> None:
         """Take the model's weights after an update: as given (the update's outputs) or read from it."""
         self.arrays = (
-            [np.asarray(w.numpy()) for w in self.weights] if arrays is None else [np.asarray(a) for a in arrays]
+            [np.asarray(w.numpy()) for w in self.weights]
+            if arrays is None
+            else [np.asarray(a) for a in arrays]
         )
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
@@ -114,7 +117,9 @@ def _op(layer: keras.layers.Layer, index: dict[int, int]) -> Op | None:
     """One layer as a numpy op on (x, weights); None when the layer or one of its options is not covered."""
     if isinstance(layer, keras.layers.Dense):
         act = _ACTIVATIONS.get(layer.activation)
-        plain = not getattr(layer, "lora_enabled", False) and getattr(layer, "quantization_mode", None) is None
+        plain = (
+            not getattr(layer, "lora_enabled", False) and getattr(layer, "quantization_mode", None) is None
+        )
         k = index.get(id(layer.kernel))
         if act is None or not plain or k is None:
             return None

@@ -20,7 +20,7 @@ import tensorflow as tf
 
 
 def seed_everything(seed: int | None) -> None:
-    """Seed Keras' initialisers, Python's and TensorFlow's generators: the same seed builds the same networks."""
+    """Seed Keras' initialisers, Python's and TensorFlow's generators: one seed, the same networks."""
     if seed is not None:
         keras.utils.set_random_seed(seed)
 
@@ -66,7 +66,6 @@ def mlp(
     for i, units in enumerate(hidden):
         x = dense(units, activation, gain, name=f"hidden_{i}")(x)
     return x
-
 
 
 # ---- files and state ----------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from agents.deep.replay import Batch, ReplayBuffer
 
 
 class OffPolicyAgent(Agent):
-    """Learning from replay; subclasses set `networks`, `acting_network` and write `_explore`, `_update_block`."""
+    """Learning from replay; subclasses set `networks` and `acting_network`, and write the update."""
 
     networks: ClassVar[dict[str, str]] = {}
     """Online network attribute -> the method that builds it (e.g. {"q_network": "build_q_network"})."""
@@ -47,7 +47,9 @@ class OffPolicyAgent(Agent):
             action_shape, action_dtype = (), np.int32
         else:
             action_shape, action_dtype = tuple(self.action_space.shape), np.float32
-        self.replay_buffer = ReplayBuffer(c.buffer_size, self._obs_shape, self._obs_dtype, action_shape, action_dtype)
+        self.replay_buffer = ReplayBuffer(
+            c.buffer_size, self._obs_shape, self._obs_dtype, action_shape, action_dtype
+        )
         online = {name: getattr(self, builder)() for name, builder in self.networks.items()}
         self._install(online, targets=None, optimizer_arrays=None)
         self._obs: np.ndarray | None = None
@@ -107,19 +109,20 @@ class OffPolicyAgent(Agent):
         """Called after every env step and its learning (DQN syncs its target here)."""
 
     # ---- training -------------------------------------------------------------------------------------
-    def _checked(self, obs: Any) -> np.ndarray:
+    def _checked(self, obs: Any, step: int) -> np.ndarray:
+        """The observation as an array; a non-finite one is refused, naming the env step that gave it."""
         arr = np.asarray(obs, self._obs_dtype)
         if not np.isfinite(arr).all():
-            raise FloatingPointError(f"the env returned a non-finite observation at step {self.num_timesteps}")
+            raise FloatingPointError(f"the env returned a non-finite observation at step {step}")
         return arr
 
     def _step(self) -> list[tuple[float, int]]:
         c = self.config
         if self._obs is None:
-            self._obs = self._checked(self._reset_env())
+            self._obs = self._checked(self._reset_env(), self.num_timesteps)
         action = self._explore(self._obs)
         next_obs, reward, terminated, truncated = self._step_env(self._env_action(action))
-        next_obs = self._checked(next_obs)
+        next_obs = self._checked(next_obs, self.num_timesteps - 1)  # the step that gave it
         self.replay_buffer.add(self._obs, action, reward, next_obs, terminated)
         done = terminated or truncated
         self._obs = None if done else next_obs

@@ -1,0 +1,177 @@
+"""Train, watch, evaluate and resume an agent from the command line: train.py's parser and its four modes.
+
+    python train.py                                            # ActorCritic on CartPole-v1 with its preset
+    python train.py --agent q-learning --env RobotMaze-v0 --set learning_rate=0.3
+    python train.py --evaluate runs/RUN --episodes 10 --render
+    python train.py --resume runs/RUN --timesteps 20000
+    python train.py --agent q-learning --env RobotMaze-v0 --seeds 0-9 --grid learning_rate=0.1,0.5
+    python train.py --resume SWEEP_OUT                         # a sweep folder: keeps finished runs
+
+A run folder holds model/ (the final save), checkpoint/ (the latest periodic save), best/ (the best
+evaluated save), run.json (this command's settings and progress), metrics.csv, tensorboard/,
+learning_curve.png and, for RobotMaze-v0, policy.png. --resume and --evaluate take a run folder (and use
+the newer of model/ and checkpoint/ by step count, so a killed run resumes from its last checkpoint) or a
+bare save folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from typing import Any
+
+from agents.registry import AGENTS
+from experiment import sweep
+from experiment.inputs import BAD_INPUT, UsageError, refuse, split_sets, typed
+from experiment.playback import evaluate_save
+from experiment.runs import RunSpec, resume_run, start_run
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line and no usage block: the contract's bad-input shape
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    intro, epilog = __doc__.split("\n\n", 1)
+    p = Parser(
+        prog="train.py",
+        description=intro,
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--evaluate", metavar="DIR", help="evaluate the save in DIR (a run folder or a save)")
+    mode.add_argument(
+        "--resume", metavar="DIR", help="train --timesteps more steps from DIR, or finish a sweep OUT"
+    )
+    add = p.add_argument
+    add("--agent", help=f"one of {', '.join(AGENTS)} (default actor-critic)")
+    add("--env", help="any registered gymnasium id, RobotMaze-v0 included (default CartPole-v1)")
+    add("--timesteps", type=int, metavar="N", help="env steps to train (default: the preset's)")
+    add("--seed", type=int, help="random seed (default 0)")
+    add("--out", metavar="DIR", help="run folder (default runs/<env>__<agent>__<seed>__<time>)")
+    add("--set", action="append", default=[], metavar="KEY=VALUE",
+        help="a hyperparameter; desc_file=PATH a maze map; env.KEY=VALUE an env argument")  # fmt: skip
+    add("--map", metavar="PATH", help="RobotMaze map file, one row per line (same as --set desc_file=PATH)")
+    add("--eval-every", type=int, metavar="N", help="evaluate every N steps (default: budget/10; 0: never)")
+    add("--eval-episodes", type=int, metavar="K", help="episodes of each periodic evaluation (default 10)")
+    add("--checkpoint-every", type=int, metavar="N", help="checkpoint every N steps (default: --eval-every)")
+    add("--stop-when-solved", action=argparse.BooleanOptionalAction,
+        help="stop at the first evaluation that reaches the env's reward threshold")  # fmt: skip
+    add("--episodes", type=int, metavar="K", help="episodes of the final evaluation (default 20)")
+    add("--render", action="store_true", help="with --evaluate: show one episode")
+    add("--gif", metavar="PATH", help="with --evaluate: write one episode as an animated GIF")
+    add("--seeds", metavar="SEEDS", help="many runs: a range 0-4 or a list 1,3,7 (one run folder each)")
+    add(
+        "--grid", action="append", default=[], metavar="KEY=V1,V2", help="with --seeds: a hyperparameter grid"
+    )
+    add("--backend", choices=("local", "ray"), help="where many runs go (default local)")
+    add("--workers", type=int, metavar="N", help="local backend: parallel runs (default: the cores)")
+    add(
+        "--retries",
+        type=int,
+        metavar="N",
+        help="many runs: times a run whose worker died is redone (default 2)",
+    )
+    add("--ray-address", metavar="ADDR", help="ray backend: a cluster's HOST:PORT (default: a local Ray)")
+    add("--json", action="store_true", help="print the result as one JSON object, the last line of stdout")
+    add("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The evaluation and checkpoint options given on the command line (None: not given)."""
+    for flag in ("eval_every", "checkpoint_every"):
+        value = getattr(args, flag)
+        if value is not None and value < 0:
+            raise UsageError(f"--{flag.replace('_', '-')} must be >= 0, got {value}")
+    names = ("eval_every", "eval_episodes", "checkpoint_every", "stop_when_solved", "episodes")
+    return {name: getattr(args, name) for name in names}
+
+
+def _backend(args: argparse.Namespace) -> dict[str, Any]:
+    if args.retries is not None and args.retries < 0:
+        raise UsageError(f"--retries must be >= 0, got {args.retries}")
+    given = {
+        "backend": args.backend,
+        "workers": args.workers,
+        "retries": args.retries,
+        "ray_address": args.ray_address,
+    }
+    return {k: v for k, v in given.items() if v is not None}
+
+
+def evaluate_mode(args: argparse.Namespace, sets: list[str], verbose: bool) -> dict[str, Any]:
+    hyperparameters, env_kwargs = split_sets(sets)
+    refuse({"--timesteps": args.timesteps, "--agent": args.agent}, "does not apply to --evaluate")
+    refuse({f"--set {k}": v for k, v in hyperparameters.items()}, "is a hyperparameter: training only")
+    return evaluate_save(
+        args.evaluate,
+        episodes=20 if args.episodes is None else args.episodes,
+        seed=args.seed,
+        env=args.env,
+        env_kwargs=env_kwargs,
+        render=args.render,
+        gif=args.gif,
+        verbose=verbose,
+    )
+
+
+def resume_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbose: bool) -> dict[str, Any]:
+    given = {"--agent": args.agent, "--env": args.env, "--seed": args.seed, "--set": sets or None}
+    refuse(given, "cannot be used with --resume: the save decides it")
+    if sweep.is_sweep(args.resume):
+        refuse({"--timesteps": args.timesteps, **{f"--{k}": v for k, v in _settings(args).items()}},
+               "cannot be used with --resume of a sweep: its plan decides it")  # fmt: skip
+        return sweep.resume_sweep(args.resume, verbose=verbose, **_backend(args))
+    refuse({"--workers": args.workers, "--ray-address": args.ray_address}, "goes only with a sweep")
+    if args.timesteps is None:
+        raise UsageError("--resume needs --timesteps N, the number of steps to add")
+    return resume_run(
+        args.resume, args.timesteps, out=args.out, progress=progress, verbose=verbose, **_settings(args)
+    )
+
+
+def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbose: bool) -> dict[str, Any]:
+    agent, env = args.agent or "actor-critic", args.env or "CartPole-v1"
+    settings = {k: v for k, v in _settings(args).items() if v is not None}
+    if args.seeds is not None or args.grid:
+        refuse({"--seed": args.seed}, "cannot be used with --seeds")
+        seeds = sweep.parse_seeds(args.seeds if args.seeds is not None else "0")
+        return sweep.run_sweep(
+            agent, env, seeds=seeds, grid=args.grid, out=args.out, sets=sets, verbose=verbose,
+            timesteps=args.timesteps, **settings, **_backend(args),
+        )  # fmt: skip
+    refuse({"--workers": args.workers, "--ray-address": args.ray_address, "--retries": args.retries,
+            "--backend": args.backend}, "goes only with --seeds")  # fmt: skip
+    hyperparameters, env_kwargs = split_sets(sets)
+    spec = RunSpec(
+        agent, env, env_kwargs, typed(agent, hyperparameters), seed=args.seed or 0, timesteps=args.timesteps
+    )
+    spec = dataclasses.replace(spec, **settings)
+    return start_run(spec, args.out, progress=progress, verbose=verbose)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    progress = not args.no_progress and (sys.stderr.isatty() or not args.json)
+    verbose = not args.json or sys.stdout.isatty()
+    sets = [*args.set, *([f"desc_file={args.map}"] if args.map else [])]
+    try:
+        if args.evaluate is not None:
+            result = evaluate_mode(args, sets, verbose)
+        else:
+            refuse({"--render": args.render or None, "--gif": args.gif}, "goes only with --evaluate DIR")
+            mode = resume_mode if args.resume is not None else train_mode
+            result = mode(args, sets, progress, verbose)
+    except BAD_INPUT as e:
+        print(f"train.py: error: {' '.join(str(e).split()) or type(e).__name__}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    if args.json:
+        print(json.dumps(result))
+    return 1 if result.get("failed") else 0

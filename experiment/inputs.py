@@ -1,0 +1,107 @@
+"""What a person types, checked and turned into values: env ids, `--set` pairs, map files, counts.
+
+Every mistake raises an exception whose message names the problem; the CLI prints it as one line and
+exits with status 2 (`BAD_INPUT` lists the exception types that mean bad input rather than a bug).
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+import envs  # noqa: F401 - registers RobotMaze-v0
+from agents import config as cfg
+from experiment.quiet import quiet_agent_class
+
+BAD_INPUT = (ValueError, TypeError, OSError, gym.error.Error, FloatingPointError)
+
+
+class UsageError(ValueError):
+    """Bad input found by the harness itself."""
+
+
+def check_env_id(env_id: str) -> None:
+    """An unknown id is answered with the nearest registered one."""
+    if env_id not in gym.registry:
+        near = difflib.get_close_matches(env_id, list(gym.registry), n=1, cutoff=0.5)
+        raise UsageError(f"unknown env {env_id!r}" + (f"; did you mean {near[0]!r}?" if near else ""))
+
+
+def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, **extra: Any) -> gym.Env:
+    """gym.make with the id checked first, and a missing optional dependency named with its install line."""
+    check_env_id(env_id)
+    try:
+        return gym.make(env_id, **(env_kwargs or {}), **extra)
+    except gym.error.DependencyNotInstalled:
+        if "box2d" in str(gym.spec(env_id).entry_point):
+            raise UsageError(
+                f'{env_id} needs Box2D: pip install -e ".[box2d]" (or pip install "gymnasium[box2d]")'
+            ) from None
+        raise
+
+
+def split_sets(sets: list[str] | dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """`--set` pairs as (hyperparameters, env keyword arguments).
+
+    `desc_file=PATH` reads a RobotMaze map (one row per line) into `desc`; `env.KEY=VALUE` is any other env
+    argument, VALUE read as JSON or else as text. Hyperparameter values stay as given (typed later).
+    """
+    pairs = sets.items() if isinstance(sets, dict) else map(_split, sets)
+    hyperparameters: dict[str, Any] = {}
+    env_kwargs: dict[str, Any] = {}
+    for key, value in pairs:
+        if key == "desc_file":
+            env_kwargs["desc"] = read_map(value)
+        elif key.startswith("env."):
+            env_kwargs[key[4:]] = _json_or_text(value) if isinstance(value, str) else value
+        else:
+            hyperparameters[key] = value
+    return hyperparameters, env_kwargs
+
+
+def typed(agent: str, hyperparameters: dict[str, Any]) -> dict[str, Any]:
+    """Text values typed by the agent's Config (unknown names and bad values refused); others as they are."""
+    cls = quiet_agent_class(agent)
+    return {
+        k: cfg.parse_value(cls.Config, cls.__name__, k, v) if isinstance(v, str) else v
+        for k, v in hyperparameters.items()
+    }
+
+
+def _split(item: str) -> tuple[str, str]:
+    key, sep, value = item.partition("=")
+    if not sep or not key.strip():
+        raise UsageError(f"--set takes KEY=VALUE, got {item!r}")
+    return key.strip(), value.strip()
+
+
+def _json_or_text(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def read_map(path: str | os.PathLike) -> list[str]:
+    """A maze map file: one row per line; blank lines and trailing spaces ignored."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"no map file at {path}")
+    return [row for row in (line.rstrip() for line in Path(path).read_text().splitlines()) if row]
+
+
+def positive_count(flag: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise UsageError(f"{flag} must be a positive integer, got {value!r}")
+    return value
+
+
+def refuse(given: dict[str, Any], why: str) -> None:
+    """Options that mean nothing in this mode are refused rather than silently ignored."""
+    for flag, value in given.items():
+        if value is not None:
+            raise UsageError(f"{flag} {why}")

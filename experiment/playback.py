@@ -1,0 +1,110 @@
+"""Watching a trained agent: one greedy episode frame by frame, in the terminal, a window or a GIF."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from agents import saving
+from agents.base import read_config
+from agents.evaluation import evaluate
+from agents.registry import agent_name
+from experiment import runs
+from experiment.inputs import UsageError, make_env, positive_count
+
+if TYPE_CHECKING:
+    from agents.base import Agent
+
+
+def play(agent: Agent, env: Any, seed: int | None, on_frame: Any) -> tuple[float, int]:
+    """One greedy episode, `on_frame(env.render())` after the reset and after every step; (return, length)."""
+    obs, _ = env.reset(seed=seed)
+    on_frame(env.render())
+    total, length, done = 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(agent.predict(obs, deterministic=True))
+        total, length = total + float(reward), length + 1
+        on_frame(env.render())
+        done = terminated or truncated
+    return total, length
+
+
+def episode_gif(agent: Agent, env: Any, out: str | os.PathLike, *, seed: int | None = None) -> int:
+    """One greedy episode as an animated GIF; `env` must render "rgb_array". Returns the frame count."""
+    from PIL import Image  # pillow comes with matplotlib; imported only for GIFs
+
+    if env.render_mode != "rgb_array":
+        raise ValueError(
+            f"episode_gif needs an env made with render_mode='rgb_array', not {env.render_mode!r}"
+        )
+    frames: list[Any] = []
+    play(agent, env, seed, frames.append)
+    fps = env.metadata.get("render_fps") or 30
+    images = [Image.fromarray(np.asarray(frame, np.uint8)) for frame in frames]
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(out, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return len(images)
+
+
+def evaluate_save(
+    folder: str | os.PathLike,
+    *,
+    episodes: int = 20,
+    seed: int | None = None,
+    env: str | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    render: bool = False,
+    gif: str | os.PathLike | None = None,
+    verbose: bool = True,
+) -> dict[str, Any]:
+    """Greedy episodes of a save (on its own env, or on `env`): a table of returns; one shown or recorded."""
+    positive_count("--episodes", episodes)
+    save = saving.resolve_save(folder)
+    config = read_config(save)
+    env_id = env or config.get("env_id")
+    kwargs = config.get("env_kwargs", {}) if env is None and not env_kwargs else env_kwargs or {}
+    if env_id is None:
+        raise UsageError(f"the save at {save} names no env: pass --env")
+    eval_env = make_env(env_id, kwargs)
+    agent = runs.load_save(save, env=eval_env)
+    run = {**runs.read_run(save), "agent": agent_name(agent), "env": env_id, "seed": agent.seed}
+    seed = runs.FINAL_SEED if seed is None else seed
+    if render:
+        show_episode(agent, env_id, kwargs, seed)
+    if gif is not None:
+        frames = episode_gif(agent, make_env(env_id, kwargs, render_mode="rgb_array"), gif, seed=seed)
+        if verbose:
+            print(f"wrote {gif} ({frames} frames)")
+    returns = evaluate(agent, eval_env, episodes, seed=seed)
+    result = runs.report(agent, run, save, returns, runs.threshold_of(eval_env))
+    if verbose:
+        print(f"{type(agent).__name__} from {save} ({agent.num_timesteps} steps) on {env_id}")
+        print(" episode      return")
+        print("\n".join(f"{i:8d} {r:11.2f}" for i, r in enumerate(returns, 1)))
+        print(runs.summary_line(result))
+    return result
+
+
+def show_episode(agent: Agent, env_id: str, kwargs: dict[str, Any], seed: int) -> None:
+    """ANSI frames in the terminal where the env has them, else a window where a display allows."""
+    modes = make_env(env_id, kwargs).metadata.get("render_modes", [])
+    tty = sys.stdout.isatty()
+
+    def text_frame(frame: str) -> None:
+        print(("\x1b[H\x1b[2J" if tty else "") + frame, flush=True)
+        time.sleep(0.25 if tty else 0.0)
+
+    if "ansi" in modes:
+        env, on_frame = make_env(env_id, kwargs, render_mode="ansi"), text_frame
+    elif "human" in modes and (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        env, on_frame = make_env(env_id, kwargs, render_mode="human"), lambda _frame: None
+    else:
+        raise UsageError(f"cannot show {env_id}: it has no ansi mode and no display is set; try --gif PATH")
+    total, length = play(agent, env, seed, on_frame)
+    env.close()
+    print(f"shown episode: return {total:.2f} in {length} steps")

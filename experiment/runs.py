@@ -1,0 +1,264 @@
+"""One training run as train.py makes it: a run folder, evaluations, checkpoints, the best model, metrics and
+figures. `start_run` trains a new run, `resume_run` continues one; both return the JSON result.
+
+A run folder holds model/ (the final save), checkpoint/ (the latest periodic save), best/ (the best
+evaluated save), run.json (the run's settings and progress), metrics.csv, tensorboard/,
+learning_curve.png and, for RobotMaze-v0, policy.png.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents import saving
+from agents.base import read_config
+from agents.evaluation import evaluate
+from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset
+from experiment import figures, maze_figures
+from experiment.inputs import UsageError, make_env, positive_count
+from experiment.quiet import quiet_agent_class, quiet_tensorflow
+from experiment.training import Checks, Session, learn_with_checks
+
+DEFAULT_TIMESTEPS = 100_000
+"""Budget when neither the run nor the agent's preset for the env gives one."""
+EVAL_SEED, FINAL_SEED = 10_000, 20_000
+"""Reset seeds of the periodic evaluations (the same episodes every time) and of the final one."""
+
+
+@dataclass
+class RunSpec:
+    """Everything that decides a run; run.json keeps it (flat, with the run's progress beside it)."""
+
+    agent: str = "actor-critic"
+    env: str = "CartPole-v1"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    hyperparameters: dict[str, Any] = field(default_factory=dict)
+    """The run's own values, applied over the agent's preset for the env."""
+    seed: int | None = 0
+    timesteps: int | None = None
+    """None: the preset's budget, else DEFAULT_TIMESTEPS."""
+    eval_every: int | None = None
+    """None: a tenth of the budget; 0: never."""
+    eval_episodes: int = 10
+    checkpoint_every: int | None = None
+    """None: eval_every; 0: never."""
+    stop_when_solved: bool | None = None
+    """None: on when the env has a reward threshold."""
+    episodes: int = 20
+    """Episodes of the final evaluation."""
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> RunSpec:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+
+# ---- run folders --------------------------------------------------------------------------------------
+
+
+def default_out(env: str, agent: str, seed: Any) -> Path:
+    return Path("runs") / f"{env}__{agent}__{seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def load_save(save: Path, env: gym.Env | None = None) -> Any:
+    """load_agent, importing TensorFlow quietly first when the save holds a deep agent."""
+    if config_is_deep(save):
+        quiet_tensorflow()
+    return load_agent(save, env=env)
+
+
+def config_is_deep(save: Path) -> bool:
+    tag = read_config(save)["class"]
+    return tag not in CLASSES or not is_tabular(CLASSES[tag])
+
+
+def run_folder_of(save: Path) -> Path | None:
+    """The run folder whose model/ or checkpoint/ this is (best/ starts a run of its own when resumed)."""
+    if (save / "run.json").is_file():
+        return save
+    if save.name in ("model", "checkpoint") and (save.parent / "run.json").is_file():
+        return save.parent
+    return None
+
+
+def read_run(save: Path) -> dict[str, Any]:
+    home = run_folder_of(save)
+    return json.loads((home / "run.json").read_text()) if home else {}
+
+
+def write_run(out: Path, run: dict[str, Any]) -> None:
+    tmp = out / ".run.json.tmp"
+    tmp.write_text(json.dumps(run, indent=2) + "\n")
+    os.replace(tmp, out / "run.json")
+
+
+def threshold_of(env: gym.Env) -> float | None:
+    spec = getattr(env, "spec", None)
+    return None if spec is None or spec.reward_threshold is None else float(spec.reward_threshold)
+
+
+# ---- training -----------------------------------------------------------------------------------------
+
+
+def start_run(
+    spec: RunSpec, out: str | os.PathLike | None = None, *, progress: bool = False, verbose: bool = True
+) -> dict[str, Any]:
+    """Train a new run into a new run folder; returns the JSON result (see `report`)."""
+    cls = quiet_agent_class(spec.agent)
+    entry = preset(spec.agent, spec.env)
+    timesteps = positive_count(
+        "--timesteps", entry.get("timesteps", DEFAULT_TIMESTEPS) if spec.timesteps is None else spec.timesteps
+    )
+    positive_count("--eval-episodes", spec.eval_episodes)
+    positive_count("--episodes", spec.episodes)
+    out = Path(out) if out is not None else default_out(spec.env, spec.agent, spec.seed)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
+    env = make_env(spec.env, spec.env_kwargs)
+    learner = cls(env, seed=spec.seed, **{**entry["hyperparameters"], **spec.hyperparameters})
+    every = max(1, timesteps // 10) if spec.eval_every is None else spec.eval_every
+    settled = dataclasses.replace(
+        spec,
+        timesteps=timesteps,
+        eval_every=every,
+        checkpoint_every=every if spec.checkpoint_every is None else spec.checkpoint_every,
+        stop_when_solved=threshold_of(env) is not None
+        if spec.stop_when_solved is None
+        else spec.stop_when_solved,
+    )
+    run = {**dataclasses.asdict(settled), "train_seconds": 0.0, "best_mean_return": None, "best_step": None}
+    out.mkdir(parents=True, exist_ok=True)
+    return train(learner, out, run, timesteps, progress=progress, verbose=verbose)
+
+
+def resume_run(
+    folder: str | os.PathLike,
+    timesteps: int,
+    *,
+    out: str | os.PathLike | None = None,
+    progress: bool = False,
+    verbose: bool = True,
+    **settings: Any,
+) -> dict[str, Any]:
+    """Train `timesteps` more steps from the newest save in `folder`, appending to its run folder.
+
+    A bare save starts a new run folder (`out`). `settings` (eval_every, eval_episodes, checkpoint_every,
+    stop_when_solved, episodes; None keeps the run's) override the run's.
+    """
+    positive_count("--timesteps", timesteps)
+    save = saving.resolve_save(folder)
+    learner = load_save(save)
+    home = run_folder_of(save)
+    if home is None:  # a bare save: start a run folder for it
+        config = read_config(save)
+        spec = RunSpec(agent=agent_name(learner), env=config.get("env_id"), seed=learner.seed)
+        spec = dataclasses.replace(
+            spec, env_kwargs=config.get("env_kwargs", {}), eval_every=max(1, timesteps // 10)
+        )
+        spec.checkpoint_every = spec.eval_every
+        spec.stop_when_solved = threshold_of(learner.env) is not None
+        run = {**dataclasses.asdict(spec), "train_seconds": 0.0, "best_mean_return": None, "best_step": None}
+        home = Path(out) if out is not None else default_out(spec.env, spec.agent, spec.seed)
+    else:
+        if out is not None and Path(out).resolve() != home.resolve():
+            raise UsageError(f"--out cannot move the run in {home}: resume appends to its own run folder")
+        run = read_run(save)
+    run.update({k: v for k, v in settings.items() if v is not None})
+    home.mkdir(parents=True, exist_ok=True)
+    if verbose:
+        print(f"resuming {save} at step {learner.num_timesteps}")
+    return train(learner, home, run, timesteps, progress=progress, verbose=verbose)
+
+
+def train(
+    agent: Any, out: Path, run: dict[str, Any], timesteps: int, *, progress: bool, verbose: bool
+) -> dict:
+    """Learn with evaluations and checkpoints (run.json kept current), then save, evaluate, draw, report."""
+    spec = RunSpec.from_json(run)
+    eval_env = make_env(spec.env, spec.env_kwargs)
+    threshold = threshold_of(eval_env)
+    checks = Checks(
+        eval_env=eval_env,
+        eval_every=spec.eval_every or 0,
+        eval_episodes=spec.eval_episodes,
+        eval_seed=EVAL_SEED,
+        checkpoint_every=spec.checkpoint_every or 0,
+        stop_at=threshold if spec.stop_when_solved else None,
+        confirm_episodes=spec.episodes,  # the final evaluation's episodes: a stop is a solved report
+        confirm_seed=FINAL_SEED,
+        best_mean_return=run.get("best_mean_return"),
+        best_step=run.get("best_step"),
+    )
+    with Session(
+        out, agent, total_timesteps=timesteps, progress=progress, seconds_offset=run["train_seconds"]
+    ) as session:
+
+        def keep_run() -> None:
+            run.update(train_seconds=session.seconds, best_mean_return=checks.best_mean_return)
+            run.update(best_step=checks.best_step)
+            write_run(out, run)
+
+        solved = learn_with_checks(agent, timesteps, session, checks, on_checkpoint=keep_run)
+        agent.save(out / "model")
+        keep_run()
+    returns = evaluate(agent, eval_env, spec.episodes, seed=FINAL_SEED)
+    title = f"{type(agent).__name__} on {spec.env} (seed {spec.seed})"
+    figures.learning_curve(out / "metrics.csv", out / "learning_curve.png", title=title, threshold=threshold)
+    if spec.env == "RobotMaze-v0":
+        maze_figures.policy_map(agent, eval_env, out / "policy.png")
+    result = {**report(agent, run, out, returns, threshold), "stopped_when_solved": solved}
+    if verbose:
+        print(summary_line(result) + (" - stopped at the first solved evaluation" if solved else ""))
+        print(f"run folder: {out}")
+    return result
+
+
+def run_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
+    """One run of a sweep, from JSON: what a backend's worker calls."""
+    return start_run(RunSpec.from_json(spec), out, progress=False, verbose=False)
+
+
+# ---- results ------------------------------------------------------------------------------------------
+
+
+def report(agent: Any, run: dict[str, Any], out: Path, returns: list[float], threshold: float | None) -> dict:
+    """The JSON result of a run or an evaluation (`episodes`: how many episodes the mean is over)."""
+    mean = float(np.mean(returns))
+    return {
+        "agent": run["agent"],
+        "env": run["env"],
+        "seed": run["seed"],
+        "num_timesteps": int(agent.num_timesteps),
+        "mean_return": mean,
+        "std_return": float(np.std(returns)),
+        "episodes": len(returns),
+        "train_seconds": round(float(run.get("train_seconds", 0.0)), 3),
+        "out": str(out),
+        "returns": [float(r) for r in returns],
+        "train_episodes": len(agent.episode_returns),
+        "reward_threshold": threshold,
+        "solved": None if threshold is None else bool(mean >= threshold),
+        "best_mean_return": run.get("best_mean_return"),
+        "best_step": run.get("best_step"),
+        "hyperparameters": agent.hyperparameters,
+    }
+
+
+def summary_line(result: dict[str, Any]) -> str:
+    line = (
+        f"{result['env']}: mean return {result['mean_return']:.2f} ± {result['std_return']:.2f} "
+        f"over {result['episodes']} episodes after {result['num_timesteps']} steps"
+    )
+    if result["reward_threshold"] is not None:
+        verdict = "solved" if result["solved"] else "not solved"
+        line += f" ({verdict}: threshold {result['reward_threshold']:g})"
+    return line

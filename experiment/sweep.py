@@ -1,0 +1,242 @@
+"""Many runs at once: seeds times a hyperparameter grid, each an ordinary run, then statistics that do not
+flatter (experiment/stats.py: IQM with a bootstrap 95% CI beside mean and median).
+
+A sweep folder holds sweep.json (the plan, written first), a run folder per run (OUT/seed_<s>/ or
+OUT/<key>=<value>/seed_<s>/, each with result.json written last, atomically, once the run is over),
+summary.json and learning_curves.png. `resume_sweep(OUT)` keeps every run whose result.json is there and
+redoes the rest from scratch, so a sweep killed half-way ends with the summary an undisturbed one writes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import shutil
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from agents import saving
+from experiment import figures
+from experiment.backends import Job, run_many
+from experiment.inputs import UsageError, check_env_id, positive_count, split_sets, typed
+from experiment.runs import RunSpec, default_out, run_job
+from experiment.stats import aggregate
+
+# ---- what to run ----------------------------------------------------------------------------------------
+
+
+def parse_seeds(text: str) -> list[int]:
+    """ "0-4" -> [0, 1, 2, 3, 4]; "1,3,7" -> [1, 3, 7]; the two mixed: "0-2,9"."""
+    seeds: list[int] = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        try:
+            if "-" in part[1:]:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                seeds.extend(range(lo, hi + 1))
+            else:
+                seeds.append(int(part))
+        except ValueError:
+            raise ValueError(f"--seeds {text!r}: use a range such as 0-4 or a list such as 1,3,7") from None
+    if not seeds:
+        raise ValueError(f"--seeds {text!r} names no seed")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds {text!r} names a seed twice")
+    return seeds
+
+
+def parse_grid(items: Sequence[str]) -> list[dict[str, str]]:
+    """["lr=0.1,0.5", "gamma=0.9,0.99"] -> the product, one dict of KEY -> value text per grid point."""
+    axes: list[tuple[str, list[str]]] = []
+    for item in items:
+        key, sep, values = item.partition("=")
+        options = [v.strip() for v in values.split(",") if v.strip()]
+        if not sep or not key.strip() or not options:
+            raise ValueError(f"--grid {item!r}: use KEY=V1,V2,...")
+        if key.strip() in dict(axes):
+            raise ValueError(f"--grid names {key.strip()!r} twice")
+        axes.append((key.strip(), options))
+    return [
+        dict(zip([k for k, _ in axes], combo, strict=True))
+        for combo in itertools.product(*[v for _, v in axes])
+    ]
+
+
+def point_name(point: dict[str, str]) -> str:
+    """The folder of a grid point: "lr=0.1,gamma=0.9" (empty for the no-grid case)."""
+    return ",".join(f"{k}={v}" for k, v in point.items())
+
+
+def plan_runs(plan: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every run of a sweep plan: its seed, grid point, folder (relative to OUT) and RunSpec as JSON.
+
+    Bad values are refused here, before any run starts, not in one worker after the others have run.
+    """
+    runs = []
+    for point in parse_grid(plan["grid"]):
+        hyper, env_kwargs = split_sets([*plan["sets"], *(f"{k}={v}" for k, v in point.items())])
+        spec = RunSpec(plan["agent"], plan["env"], env_kwargs, typed(plan["agent"], hyper), **plan["options"])
+        for seed in plan["seeds"]:
+            folder = Path(point_name(point)) / f"seed_{seed}" if point else Path(f"seed_{seed}")
+            runs.append(
+                {
+                    "seed": seed,
+                    "point": point,
+                    "folder": str(folder),
+                    "spec": {**dataclasses.asdict(spec), "seed": seed},
+                }
+            )
+    return runs
+
+
+# ---- running it -----------------------------------------------------------------------------------------
+
+
+def run_sweep(
+    agent: str,
+    env: str,
+    *,
+    seeds: list[int],
+    grid: list[str],
+    out: str | Path | None = None,
+    sets: list[str] | None = None,
+    verbose: bool = True,
+    **options: Any,
+) -> dict[str, Any]:
+    """Plan a sweep into OUT/sweep.json, then run it. `options` are RunSpec fields and the backend's
+    (backend, workers, retries, ray_address)."""
+    check_env_id(env)
+    backend = {k: options.pop(k) for k in ("backend", "workers", "retries", "ray_address") if k in options}
+    plan = {
+        "agent": agent,
+        "env": env,
+        "seeds": seeds,
+        "grid": list(grid),
+        "sets": list(sets or []),
+        "options": options,
+    }
+    plan_runs(plan)
+    out = Path(out) if out is not None else default_out(env, agent, "sweep")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
+    out.mkdir(parents=True, exist_ok=True)
+    saving.write_json(out / "sweep.json", plan)
+    return resume_sweep(out, verbose=verbose, **backend)
+
+
+def is_sweep(folder: str | Path) -> bool:
+    return (Path(folder) / "sweep.json").is_file()
+
+
+def resume_sweep(
+    out: str | Path,
+    *,
+    backend: str = "local",
+    workers: int | None = None,
+    retries: int = 2,
+    ray_address: str | None = None,
+    verbose: bool = True,
+) -> dict[str, Any]:
+    """Run every planned run of OUT that has no result.json yet (from scratch), then write the summary."""
+    out = Path(out)
+    plan = saving.read_json(out / "sweep.json")
+    runs = plan_runs(plan)
+    if workers is not None:
+        positive_count("--workers", workers)
+    todo = []
+    for i, run in enumerate(runs):
+        run["out"] = str(out / run["folder"])
+        finished = out / run["folder"] / "result.json"
+        if finished.is_file():
+            run.update(ok=True, **saving.read_json(finished))
+            continue
+        shutil.rmtree(out / run["folder"], ignore_errors=True)  # a partial run is redone from scratch
+        todo.append(i)
+    if verbose and len(todo) < len(runs):
+        print(f"{len(runs) - len(todo)} of {len(runs)} runs already finished in {out}", file=sys.stderr)
+
+    def record(k: int, result: dict[str, Any]) -> None:
+        run = runs[todo[k]]
+        run.update({k: v for k, v in result.items() if k != "out"})
+        what = f"seed {run['seed']}" + (f" {point_name(run['point'])}" if run["point"] else "")
+        said = f"mean return {result['mean_return']:.2f}" if result["ok"] else f"FAILED: {result['error']}"
+        done = sum("ok" in r for r in runs)
+        print(f"[{done}/{len(runs)}] {what}: {said}", file=sys.stderr)
+
+    jobs = [
+        Job("experiment.sweep:sweep_job", {"spec": runs[i]["spec"]}, str(out / runs[i]["folder"]))
+        for i in todo
+    ]
+    run_many(jobs, backend=backend, workers=workers, retries=retries, ray_address=ray_address, on_done=record)
+    points = parse_grid(plan["grid"])
+    summary = {**summarise(runs, points), "out": str(out), "backend": backend}
+    summary["failed"] = sum(not r["ok"] for r in runs)
+    saving.write_json(out / "summary.json", summary)
+    groups = {
+        point_name(p): [out / r["folder"] / "metrics.csv" for r in runs if r["ok"] and r["point"] == p]
+        for p in points
+    }
+    title = f"{plan['agent']} on {plan['env']}, {len(plan['seeds'])} seeds"
+    figures.sweep_curves(groups, out / "learning_curves.png", title=title)
+    if verbose:
+        print(table(summary))
+        print(f"summary: {out / 'summary.json'}")
+    return summary
+
+
+def sweep_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
+    """One run of a sweep in a worker: the run, then its result.json, written last and atomically."""
+    result = run_job(spec, out)
+    kept = {k: result[k] for k in ("mean_return", "std_return", "num_timesteps", "train_seconds", "returns")}
+    saving.write_json_atomic(Path(out) / "result.json", kept)
+    return kept
+
+
+# ---- the summary of a sweep -----------------------------------------------------------------------------
+
+
+def summarise(runs: list[dict[str, Any]], points: list[dict[str, str]]) -> dict[str, Any]:
+    """Per-run rows and, per grid point, the aggregate of the final evaluation means of its good runs."""
+    rows = []
+    for r in runs:
+        row = {
+            "seed": r["seed"],
+            **({"point": r["point"]} if r["point"] else {}),
+            "ok": r["ok"],
+            "out": r["out"],
+        }
+        keys = ("mean_return", "std_return", "num_timesteps", "train_seconds") if r["ok"] else ("error",)
+        rows.append({**row, **{k: r[k] for k in keys}})
+    per_point = []
+    for point in points:
+        means = [r["mean_return"] for r in rows if r["ok"] and r.get("point", {}) == point]
+        per_point.append(
+            {"point": point, "name": point_name(point), "aggregate": aggregate(means) if means else None}
+        )
+    summary: dict[str, Any] = {"seeds": rows}
+    if points == [{}]:
+        summary["aggregate"] = per_point[0]["aggregate"]
+    else:
+        summary["aggregate"] = {p["name"]: p["aggregate"] for p in per_point}
+        summary["points"] = per_point
+    return summary
+
+
+def table(summary: dict[str, Any]) -> str:
+    """The aggregate as a text table, one line per grid point."""
+    aggregates = summary["aggregate"]
+    if aggregates is None or "mean" in aggregates:
+        aggregates = {"": aggregates}
+    lines = [f"{'grid point':<32} {'runs':>4} {'mean':>9} {'median':>9} {'IQM':>9}   95% CI of IQM"]
+    for name, agg in aggregates.items():
+        if agg is None:
+            lines.append(f"{name or '(all seeds)':<32} {0:>4}   every run failed")
+            continue
+        lines.append(
+            f"{name or '(all seeds)':<32} {agg['n']:>4} {agg['mean']:>9.2f} {agg['median']:>9.2f} "
+            f"{agg['iqm']:>9.2f}   [{agg['ci95_low']:.2f}, {agg['ci95_high']:.2f}]"
+        )
+    return "\n".join(lines)
