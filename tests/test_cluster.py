@@ -1,0 +1,100 @@
+"""A sweep on a real `ray start` cluster (tests/ray_cluster.py): token auth, a worker node that can see
+neither the project nor the driver's OUT, results equal to the local backend's, folders back under OUT,
+a killed worker redone, a wrong token refused in one line, and every process stopped by its pid."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import pytest
+import ray_cluster
+from backend_jobs import OPTIMUM, comparable, maze_job, same_tables
+
+from experiment.backends import run_many
+from experiment.jobs import is_finished
+
+pytest.importorskip("ray")
+PROBLEM = ray_cluster.unshare_problem()
+pytestmark = pytest.mark.skipif(PROBLEM is not None, reason=f"no hidden worker node: {PROBLEM}")
+SEEDS = [0, 1, 2, 3]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    base = Path(tempfile.mkdtemp(prefix="kac-ray-"))  # short: Ray's socket paths must fit in 107 bytes
+    started = ray_cluster.start(base)
+    try:
+        yield started
+    finally:
+        left = started.stop()
+        shutil.rmtree(base, ignore_errors=True)
+        assert left == [], f"processes of the test cluster still alive: {left}"
+
+
+def test_a_sweep_on_a_cluster_ships_the_code_and_brings_the_folders_back(cluster, tmp_path):
+    assert "worker node sees: /work [] /tmp [node]" in cluster.log("worker")  # nothing of ours there
+    local = run_many(
+        [maze_job(s, tmp_path / "local" / f"seed_{s}", timesteps=60_000) for s in SEEDS], workers=2
+    )
+    out = tmp_path / "OUT"
+    jobs = [asdict(maze_job(s, out / f"seed_{s}", timesteps=60_000)) for s in SEEDS]
+
+    driver = ray_cluster.drive(cluster, jobs)
+    killed = None
+    deadline = time.monotonic() + 120
+    while killed is None and driver.poll() is None and time.monotonic() < deadline:
+        busy = ray_cluster.runner_pids(cluster.processes["worker"].pid)
+        if busy:  # a worker on the hidden node, mid-run: killed as the OOM killer would
+            killed = busy[0]
+            os.kill(killed, signal.SIGKILL)
+        time.sleep(0.01)
+    stdout, stderr = driver.communicate(timeout=240)
+
+    assert driver.returncode == 0, stderr[-3000:]
+    assert killed is not None
+    results = json.loads(stdout.splitlines()[-1])
+    assert all(r["ok"] for r in results), results
+    assert sorted(r["attempts"] for r in results) == [1, 1, 1, 2]
+    assert [comparable(r) for r in results] == [comparable(r) for r in local]  # the same floats
+    assert [r["mean_return"] for r in results] == [OPTIMUM] * len(SEEDS)
+    for s, result in zip(SEEDS, results, strict=True):
+        assert result["out"] == str(out / f"seed_{s}")
+        assert is_finished(out / f"seed_{s}")
+        assert same_tables(out / f"seed_{s}", tmp_path / "local" / f"seed_{s}")
+    assert sorted(p.name for p in out.iterdir()) == [f"seed_{s}" for s in SEEDS]  # no staging left
+
+
+def test_a_token_the_cluster_does_not_know_is_refused_in_one_line(cluster, tmp_path):
+    wrong = tmp_path / "wrong-token"
+    wrong.write_text("0" * 64)
+    code = (
+        "import sys\n"
+        "from experiment.backends import Job, run_many\n"
+        "from experiment.ray_backend import ClusterError\n"
+        "try:\n"
+        "    run_many([Job('experiment.jobs:train_job', {})], backend='ray', ray_address=sys.argv[1])\n"
+        "except ClusterError as e:\n"
+        "    print(e, file=sys.stderr)\n"
+        "    sys.exit(2)\n"
+    )
+    import subprocess
+
+    done = subprocess.run(
+        [sys.executable, "-c", code, cluster.address],
+        env=cluster.driver_env(RAY_AUTH_TOKEN_PATH=str(wrong)),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"the Ray cluster at {cluster.address} refused our token")
+    assert "ray get-auth-token" in last
