@@ -130,6 +130,10 @@ class _LocalPool:
                 for worker in busy:
                     if worker.conn in ready or worker.process.sentinel in ready:
                         self._collect(worker)
+        except BaseException:  # Ctrl-C, or on_done raised: the runs in flight are abandoned, not awaited
+            for worker in self.workers:
+                worker.process.kill()
+            raise
         finally:
             for worker in self.workers:
                 worker.stop()

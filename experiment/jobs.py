@@ -130,8 +130,9 @@ def train_job(
     import gymnasium as gym
 
     import envs  # noqa: F401 - registers RobotMaze-v0
-    from agents import evaluate, make_agent
+    from agents import agent_class, evaluate, make_agent
 
+    agent_class(agent)  # imports its module (TensorFlow for a deep agent) before the clock starts
     start = time.perf_counter()
     model = make_agent(agent, gym.make(env, **(env_kwargs or {})), seed=seed, **(hyperparameters or {}))
     model.learn(timesteps)

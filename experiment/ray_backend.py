@@ -126,8 +126,9 @@ def connected(address: str | None, workers: int | None) -> Iterator[None]:
     try:
         ray.init(address=address, **options)
     except ray.exceptions.AuthenticationError as e:
+        said = str(e).splitlines()[0].split(". ")[0]  # Ray's first sentence; the rest is its long advice
         raise ClusterError(
-            f"the Ray cluster at {address} refused our token ({one_line(e).split('. ')[0]}): use the head's "
+            f"the Ray cluster at {address} refused our token ({said}): use the head's "
             "token (`ray get-auth-token` on the head) in ~/.ray/auth_token or RAY_AUTH_TOKEN_PATH"
         ) from None
     except (ConnectionError, RuntimeError, ValueError) as e:
@@ -143,13 +144,16 @@ def _on_loopback() -> Iterator[None]:
     """A throwaway one-machine Ray need listen on nothing but loopback. On Linux Ray swaps 127.0.0.1 for the
     machine's routable address and its servers listen on every interface, unless its one-machine switch is 0.
     Ray reads the switch when first imported, so the module's copy is set too."""
-    constants = sys.modules["ray._private.ray_constants"]
-    saved_env, saved_flag = os.environ.get(LOOPBACK_SWITCH), constants.ENABLE_RAY_CLUSTER
-    os.environ[LOOPBACK_SWITCH], constants.ENABLE_RAY_CLUSTER = "0", False
+    constants = sys.modules.get("ray._private.ray_constants")
+    saved_env, saved_flag = os.environ.get(LOOPBACK_SWITCH), getattr(constants, "ENABLE_RAY_CLUSTER", None)
+    os.environ[LOOPBACK_SWITCH] = "0"
+    if saved_flag is not None:
+        constants.ENABLE_RAY_CLUSTER = False
     try:
         yield
     finally:
-        constants.ENABLE_RAY_CLUSTER = saved_flag
+        if saved_flag is not None:
+            constants.ENABLE_RAY_CLUSTER = saved_flag
         if saved_env is None:
             os.environ.pop(LOOPBACK_SWITCH, None)
         else:
@@ -221,7 +225,8 @@ def run(
     on_done: Callable[[int, dict[str, Any]], None] | None,
 ) -> list[dict[str, Any]]:
     with connected(address, workers):
-        slots = workers or int(ray.cluster_resources().get("CPU", 0))
+        cpus = int(ray.cluster_resources().get("CPU", 0))
+        slots = min(workers or cpus, cpus)  # an actor beyond the CPUs would wait forever with its run
         if slots < 1:
             raise ClusterError(
                 f"the Ray cluster at {address or 'this machine'} has no CPU to run on: join a worker node "

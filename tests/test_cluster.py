@@ -30,7 +30,11 @@ SEEDS = [0, 1, 2, 3]
 @pytest.fixture(scope="module")
 def cluster():
     base = Path(tempfile.mkdtemp(prefix="kac-ray-"))  # short: Ray's socket paths must fit in 107 bytes
-    started = ray_cluster.start(base)
+    try:
+        started = ray_cluster.start(base)  # stops what it started if it fails
+    except BaseException:
+        shutil.rmtree(base, ignore_errors=True)
+        raise
     try:
         yield started
     finally:
