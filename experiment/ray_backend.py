@@ -104,7 +104,8 @@ def runtime_env() -> dict[str, Any]:
 
 @contextmanager
 def connected(address: str | None, workers: int | None) -> Iterator[None]:
-    """Ray, initialised here for the length of the block (unless the caller had already done it)."""
+    """Ray, initialised here for the length of the block. A caller that has initialised Ray itself keeps
+    its own: then the code ships only if its runtime_env ships it (see `runtime_env`)."""
     if ray.is_initialized():
         yield
         return
@@ -276,6 +277,7 @@ def _dispatch(jobs, actors, retries, on_done) -> list[dict[str, Any]]:
             result, data = ray.get(ref)
         except ray.exceptions.RayTaskError as e:  # the Runner itself raised (e.g. its disk is full)
             result, data = {"ok": False, "error": one_line(e.as_instanceof_cause())}, None
+            idle.append(actor)
         except ray.exceptions.RayError as e:  # the worker process or its node died
             waking[actor.ready.remote()] = actor
             if attempts[index] <= retries:
