@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import shutil
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,8 +18,9 @@ from typing import Any
 
 from agents import saving
 from experiment import figures
-from experiment.backends import Job, run_many
+from experiment.backends import run_many
 from experiment.inputs import UsageError, check_env_id, positive_count, split_sets, typed
+from experiment.jobs import Job, clear_unfinished, read_result, write_result
 from experiment.runs import RunSpec, default_out, run_job
 from experiment.stats import aggregate
 
@@ -149,11 +149,11 @@ def resume_sweep(
     todo = []
     for i, run in enumerate(runs):
         run["out"] = str(out / run["folder"])
-        finished = out / run["folder"] / "result.json"
-        if finished.is_file():
-            run.update(ok=True, **saving.read_json(finished))
+        finished = read_result(run["out"])
+        if finished is not None:
+            run.update(ok=True, **finished)
             continue
-        shutil.rmtree(out / run["folder"], ignore_errors=True)  # a partial run is redone from scratch
+        clear_unfinished(run["out"])  # a partial run is redone from scratch
         todo.append(i)
     if verbose and len(todo) < len(runs):
         print(f"{len(runs) - len(todo)} of {len(runs)} runs already finished in {out}", file=sys.stderr)
@@ -191,7 +191,7 @@ def sweep_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
     """One run of a sweep in a worker: the run, then its result.json, written last and atomically."""
     result = run_job(spec, out)
     kept = {k: result[k] for k in ("mean_return", "std_return", "num_timesteps", "train_seconds", "returns")}
-    saving.write_json_atomic(Path(out) / "result.json", kept)
+    write_result(out, kept)
     return kept
 
 

@@ -6,11 +6,11 @@ import gymnasium as gym
 import keras
 import numpy as np
 import pytest
-from agents.deep.replay import ReplayBuffer
-from agents.deep.dqn import DQN, dqn_targets
 
 import envs
 from agents import evaluate, preset
+from agents.deep.dqn import DQN, dqn_targets
+from agents.deep.replay import ReplayBuffer
 
 FAST = dict(
     learning_starts=200,

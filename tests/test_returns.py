@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import tensorflow as tf
+
 from agents.deep.returns import gae_advantages, n_step_targets, td_errors
 
 

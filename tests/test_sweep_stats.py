@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from experiment.stats import aggregate, bootstrap_ci, iqm
 from experiment.sweep import parse_grid, parse_seeds, point_name
 
