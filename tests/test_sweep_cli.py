@@ -99,7 +99,7 @@ def test_a_failing_run_is_reported_and_the_others_finish(tmp_path) -> None:
         pytest.param(
             ["--backend", "ray", "--ray-address", "127.0.0.1:1"],
             "",
-            "cannot reach a Ray cluster at 127.0.0.1:1",
+            "no Ray cluster answers at 127.0.0.1:1",
             marks=pytest.mark.skipif(not HAS_RAY, reason="Ray is not installed; CI installs it"),
         ),
         (
