@@ -1,28 +1,31 @@
-"""keras-actor-critic against Stable-Baselines3 on CartPole-v1: time and steps to solve, and throughput.
+"""keras-actor-critic against Stable-Baselines3 on CartPole-v1: steps and seconds to solve, start-up, speed.
 
-    python bench/vs_sb3.py [--seeds-ac 5] [--seeds-dqn 3] [--only ac,dqn,throughput,tabular,threads]
-                           [--tf-threads 1] [--quick] [--tag NAME] [--report bench/out/results.json]
+    python bench/vs_sb3.py [--seeds 1000-1019] [--only ac,dqn,startup,throughput,tabular,threads]
+                           [--every 2500] [--baseline /tmp/old] [--parallel 1] [--quick] [--tag NAME]
+                           [--report bench/out/results.json] [--notes FILE]
 
-Solved: mean greedy return >= 475 over 20 episodes, evaluated every 5,000 env steps. Training seconds run from
-just before the agent (or model, with its envs) is built to the evaluation that solved; every evaluation is
-paused out, start-up and graph tracing count. Imports of the frameworks do not count (they are done first).
-- Ours: `make_agent(name, "CartPole-v1", seed=s)` (the preset), `learn(5000)` in chunks.
-- SB3's A2C with rl-zoo3's CartPole-v1 hyperparameters (8 envs, ent_coef 0, else SB3's defaults) and SB3's DQN
-  with rl-zoo3's. SB3 trains in ONE learn(cap) call with a callback that evaluates at the start of the first
-  rollout at or past each multiple of 5,000 steps, i.e. after the update of the steps taken so far, as our
-  learn(5000) leaves ours. One call keeps SB3's per-call set-up out, and keeps rl-zoo3's DQN exploration
-  schedule: rl-zoo3 decays epsilon over exploration_fraction 0.16 of its n_timesteps 5e4 = 8,000 steps, so we
-  pass exploration_fraction = 8,000 / cap, the same schedule step for step.
-- Both sides are evaluated by the same function (`agents.evaluate`) on the same 20 episode seeds.
-Each run is its own process (see common.py); ours and theirs alternate seed by seed. Writes
-bench/out/results.json (raw), bench/results.md and bench/learning_curves.png; with --tag NAME (--quick:
-"quick") bench/out/results_NAME.json, .md and learning_curves_NAME.png instead, leaving the published ones.
+- ac: ActorCritic (`make_agent("actor-critic", "CartPole-v1", seed=s)`, its preset) against SB3's A2C with
+  rl-zoo3's hyperparameters; dqn: our DQN (its preset) against SB3's DQN with rl-zoo3's (bench/zoo.py).
+  Every report seed (default 1000-1019, 20 seeds) trains each side in its own process (bench/workers.py),
+  ours and SB3's alternating seed by seed. Solved: the mean greedy return over 20 episodes (episode seeds
+  10000-10019, `agents.evaluate` for both sides) >= 475, evaluated every `--every` env steps (2,500), the
+  same schedule for both. Training seconds count construction and graph tracing, not framework imports or
+  evaluation. Reported: solved count, median, IQM [95% bootstrap CI] and min-max of steps and seconds to
+  solve, the ratios of the medians, every seed by name.
+- startup: our fixed cost apart: construction, then the first learn() that contains one update (tracing
+  included), then a second learn() of the same size, against SB3 alike, in fresh processes.
+- throughput: training env steps/s at 8 envs, n_steps 5 (ours vs SB3's A2C), after a warm-up, with raw
+  vector-env stepping as the ceiling. `--baseline PATH` (a checkout of another commit, e.g.
+  `git worktree add /tmp/old 67f55de`) also runs our throughput worker with PATH as PYTHONPATH, in the same
+  run, alternating with the current tree: new against old in one run.
+- tabular, threads: Q-learning against raw env stepping on RobotMaze-v0; throughput at 1 and 2 threads.
+Writes bench/out/results.json (raw), bench/results.md and bench/learning_curves.png; with --tag NAME
+(--quick: "quick") bench/out/results_NAME.* instead, leaving the published ones.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -31,148 +34,88 @@ from typing import Any
 import common
 import report
 import tabular_speed
+import workers
 
 SCRIPT = Path(__file__).resolve()
+WORKER = Path(workers.__file__).resolve()
 ENV = "CartPole-v1"
 SOLVED = 475.0
 EVAL_SEED = 10_000
-RL_ZOO_DQN = dict(
-    learning_rate=2.3e-3, batch_size=64, buffer_size=100_000, learning_starts=1000, gamma=0.99,
-    target_update_interval=10, train_freq=256, gradient_steps=128, exploration_final_eps=0.04,
-    policy_kwargs=dict(net_arch=[256, 256]),
-)  # fmt: skip
-RL_ZOO_DQN_DECAY_STEPS = int(0.16 * 5e4)
-"""rl-zoo3's dqn.yml CartPole-v1: exploration_fraction 0.16 of n_timesteps 5e4."""
+COMPARISONS = {"ac": ("actor-critic", "a2c", 100_000), "dqn": ("dqn", "dqn", 150_000)}
+"""section: (our agent, SB3's algorithm, the cap in env steps for both)."""
 
 
-# ---- the workers (each runs in its own process) ------------------------------------------------------
+# ---- the workers of this file (each runs in its own process) -----------------------------------------
 
 
-def solve_ours(agent: str, seed: int, cap: int, every: int, episodes: int, threads: int) -> dict[str, Any]:
-    """Our agent with its preset, trained in chunks of `every` steps until solved or `cap`."""
-    pinned = common.pin_threads("tf", threads)
-    import gymnasium as gym
+def startup(side: str, agent: str, seed: int, threads: int) -> dict[str, Any]:
+    """Seconds to build, to run the first learn() holding one update, and to run a second one like it.
 
-    import agents
-    from agents import evaluate, make_agent
+    A2C: each learn() is one rollout (n_envs x n_steps steps) and its update. DQN: a learn() of the steps
+    before learning starts (rounded down to train_freq, so no update yet) first; then each learn() is
+    train_freq steps ending in one update block.
+    """
+    if side == "sb3":
+        pinned = common.pin_threads("torch", threads)
+        import zoo
 
-    agents.agent_class(agent)  # imports its module (and Keras) before the clock starts
-    clock, curve, eval_env, eval_seconds = common.Stopwatch(), [], gym.make(ENV), 0.0
-    clock.start()
-    model = make_agent(agent, ENV, seed=seed)
-    while True:
-        model.learn(every)
-        clock.stop()
+        zoo.import_sb3()  # every import before the clock, as in the solve runs
         started = time.perf_counter()
-        mean = statistics.fmean(evaluate(model, eval_env, episodes, seed=EVAL_SEED))
-        eval_seconds += time.perf_counter() - started
-        curve.append((clock.total, model.num_timesteps, mean))
-        if mean >= SOLVED or model.num_timesteps >= cap:
-            break
-        clock.start()
-    return _solved(curve, cap, pinned, eval_seconds, hyperparameters=model.hyperparameters)
-
-
-def solve_sb3(agent: str, seed: int, cap: int, every: int, episodes: int, threads: int) -> dict[str, Any]:
-    """SB3's A2C or DQN with rl-zoo3's hyperparameters, one learn(cap) call paused for evaluation."""
-    pinned = common.pin_threads("torch", threads)
-    import gymnasium as gym
-    from stable_baselines3 import A2C, DQN
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
-
-    from agents import evaluate
-
-    clock, curve, eval_env, eval_seconds = common.Stopwatch(), [], gym.make(ENV), [0.0]
-
-    class Greedy:
-        """SB3's model behind our evaluate(): predict(obs, deterministic) -> action."""
-
-        def predict(self, obs: Any, deterministic: bool = True) -> Any:
-            return model.predict(obs, deterministic=deterministic)[0]
-
-    def evaluation() -> float:
-        clock.stop()
-        started = time.perf_counter()
-        mean = statistics.fmean(evaluate(Greedy(), eval_env, episodes, seed=EVAL_SEED))  # type: ignore[arg-type]
-        eval_seconds[0] += time.perf_counter() - started
-        curve.append((clock.total, model.num_timesteps, mean))
-        return mean
-
-    class PauseToEvaluate(BaseCallback):
-        """Evaluates between rollouts (after the update of every step taken so far), clock paused."""
-
-        def __init__(self) -> None:
-            super().__init__()
-            self.next_eval, self.solved = every, False
-
-        def _on_rollout_start(self) -> None:
-            if model.num_timesteps >= self.next_eval:
-                self.solved = evaluation() >= SOLVED
-                self.next_eval += every
-                clock.start()
-
-        def _on_step(self) -> bool:
-            return not self.solved
-
-    clock.start()
-    if agent == "a2c":
-        model = A2C(
-            "MlpPolicy", make_vec_env(ENV, n_envs=8, seed=seed), ent_coef=0.0, seed=seed, device="cpu"
-        )
+        model, _ = zoo.sb3_model(agent, ENV, seed)
+        a2c = agent == "a2c"
+        chunk = model.n_envs * model.n_steps if a2c else model.train_freq.frequency
+        starts = 0 if a2c else model.learning_starts
+        learn = lambda n: model.learn(n, reset_num_timesteps=False)  # noqa: E731
     else:
-        venv = make_vec_env(ENV, n_envs=1, seed=seed)
-        fraction = RL_ZOO_DQN_DECAY_STEPS / cap
-        model = DQN("MlpPolicy", venv, exploration_fraction=fraction, seed=seed, device="cpu", **RL_ZOO_DQN)
-    callback = PauseToEvaluate()
-    model.learn(cap, callback=callback)
-    clock.stop()
-    if not callback.solved and (not curve or curve[-1][1] < model.num_timesteps):
-        evaluation()  # the cap reached between two evaluations: judge the final policy too
-    return _solved(curve, cap, pinned, eval_seconds[0])
+        pinned = common.pin_threads("tf", threads)
+        import agents
+        from agents import make_agent
 
-
-def _solved(curve: list, cap: int, pinned: dict, eval_seconds: float, **extra: Any) -> dict[str, Any]:
-    hit = next((point for point in curve if point[2] >= SOLVED), None)
-    return {
-        "solved": hit is not None,
-        "seconds": hit[0] if hit else None,
-        "steps": hit[1] if hit else None,
-        "final_seconds": curve[-1][0],
-        "final_steps": curve[-1][1],
-        "curve": curve,
-        "eval_seconds": eval_seconds,
-        "cap": cap,
-        **pinned,
-        **extra,
-    }
+        getattr(agents, workers.CLASSES[agent])
+        started = time.perf_counter()
+        model = make_agent(agent, ENV, seed=seed)
+        hp, a2c = model.hyperparameters, agent == "actor-critic"
+        chunk = hp["n_envs"] * hp["n_steps"] if a2c else hp["train_freq"]
+        starts = 0 if a2c else hp["learning_starts"]
+        learn = model.learn
+    built = time.perf_counter()
+    if starts >= chunk:
+        learn(starts // chunk * chunk)
+    filled = time.perf_counter()
+    learn(chunk)
+    first = time.perf_counter()
+    learn(chunk)
+    second = time.perf_counter()
+    return {"construct_s": built - started, "fill_s": filled - built, "first_learn_s": first - filled,
+            "second_learn_s": second - first, "chunk": chunk, **pinned}  # fmt: skip
 
 
 def throughput(side: str, steps: int, warmup: int, seed: int, threads: int) -> dict[str, Any]:
     """Training env steps per second at 8 envs, n_steps 5, after a warm-up (tracing, first updates)."""
-    if side == "ours":
-        pinned = common.pin_threads("tf", threads)
-        import gymnasium as gym
+    if side == "sb3":
+        pinned = common.pin_threads("torch", threads)
+        import zoo
 
-        from agents import make_agent
-
-        model = make_agent("actor-critic", ENV, seed=seed, n_envs=8, n_steps=5)
+        model, _ = zoo.sb3_model("a2c", ENV, seed)  # rl-zoo3's: 8 envs, SB3's n_steps 5
         model.learn(warmup)
         start_steps, started = model.num_timesteps, time.perf_counter()
-        model.learn(steps)
+        model.learn(steps, reset_num_timesteps=False)
         rate = (model.num_timesteps - start_steps) / (time.perf_counter() - started)
-        vec = sorted(type(v).__name__ for v in _attributes(model, 2) if isinstance(v, gym.vector.VectorEnv))
-        return {"steps_per_s": rate, "vector_env": vec, "hyperparameters": model.hyperparameters, **pinned}
-    pinned = common.pin_threads("torch", threads)
-    from stable_baselines3 import A2C
-    from stable_baselines3.common.env_util import make_vec_env
+        return {"steps_per_s": rate, "n_envs": model.n_envs, "n_steps": model.n_steps, **pinned}
+    pinned = common.pin_threads("tf", threads)
+    import gymnasium as gym
 
-    model = A2C("MlpPolicy", make_vec_env(ENV, n_envs=8, seed=seed), ent_coef=0.0, seed=seed, device="cpu")
+    import agents
+    from agents import make_agent
+
+    model = make_agent("actor-critic", ENV, seed=seed, n_envs=8, n_steps=5)
     model.learn(warmup)
     start_steps, started = model.num_timesteps, time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
+    model.learn(steps)
     rate = (model.num_timesteps - start_steps) / (time.perf_counter() - started)
-    return {"steps_per_s": rate, **pinned}
+    vec = sorted(type(v).__name__ for v in _attributes(model, 2) if isinstance(v, gym.vector.VectorEnv))
+    return {"steps_per_s": rate, "vector_env": vec, "hyperparameters": model.hyperparameters,
+            "agents_file": agents.__file__, **pinned}  # fmt: skip
 
 
 def _attributes(obj: Any, depth: int) -> list[Any]:
@@ -205,48 +148,84 @@ def raw_stepping(kind: str, steps: int, seed: int) -> dict[str, Any]:
     return {"steps_per_s": (steps // 8) * 8 / (time.perf_counter() - started)}
 
 
-TASKS = {"solve_ours": solve_ours, "solve_sb3": solve_sb3, "throughput": throughput, "raw": raw_stepping}
+TASKS = {"startup": startup, "throughput": throughput, "raw": raw_stepping}
 
 
 # ---- the parent: what runs in which order ------------------------------------------------------------
 
 
+def solve_jobs(section: str, seeds: list[int], every: int, episodes: int, cap: int) -> list[dict[str, Any]]:
+    ours, theirs, _ = COMPARISONS[section]
+    jobs = []
+    for seed in seeds:
+        for side in ("ours", "sb3"):
+            who = (
+                {"task": "train_ours", "agent": ours}
+                if side == "ours"
+                else {"task": "train_sb3", "algo": theirs}
+            )
+            task = dict(side=side, seed=seed, env=ENV, budget=cap, episodes=episodes, eval_seed=EVAL_SEED,
+                        every=every, threshold=SOLVED, threads=1, **who)  # fmt: skip
+            jobs.append(dict(script=WORKER, task=task, timeout=3600, label=f"{section} {side} seed {seed}",
+                             group=side, size=1))  # fmt: skip
+    return jobs
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     q = args.quick
-    every, episodes = (1000, 3) if q else (5000, 20)
+    episodes = 3 if q else 20
     results: dict[str, Any] = {
         "machine": common.machine(),
         "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
         "command": " ".join(["python bench/vs_sb3.py", *sys.argv[1:]]),
-        "every": every,
+        "every": args.every,
         "episodes": episodes,
+        "seeds": args.seeds,
+        "parallel": args.parallel,
     }
     out = common.OUT / f"results{_suffix(args.tag)}.json"
     only = set(args.only.split(","))
 
-    def go(section: str, task: dict[str, Any], timeout: float = 3600) -> None:
-        res = common.run_worker(SCRIPT, task, timeout)
+    def keep(section: str) -> Any:
+        def on_result(job: dict[str, Any], res: dict[str, Any]) -> str:
+            results.setdefault(section, []).append(res)
+            common.save_json(out, results)
+            if "error" in res or "skipped" in res:
+                return f"FAILED: {res.get('error') or res['skipped']}"
+            done = f"solved at {res['solve_steps']:,} steps" if res.get("solved") else "not solved"
+            return f"{done}, {res.get('solve_seconds') or res['train_seconds']:.1f} s"
+
+        return on_result
+
+    def go(section: str, task: dict[str, Any], pythonpath: str | None = None) -> None:
+        res = common.run_worker(SCRIPT, task, 3600, pythonpath)
         results.setdefault(section, []).append(res)
         common.save_json(out, results)
-        shown = {k: v for k, v in res.items() if k not in ("curve", "hyperparameters", "task")}
+        shown = {k: v for k, v in res.items() if k not in ("hyperparameters", "task")}
         common.log(f"{section}: {shown}")
 
-    threads = {"ours": args.tf_threads, "sb3": args.torch_threads}
-    comparisons = [("ac", "actor-critic", "a2c", args.seeds_ac, 10_000 if q else 100_000),
-                   ("dqn", "dqn", "dqn", args.seeds_dqn, 3000 if q else 150_000)]  # fmt: skip
-    for section, ours, theirs, n_seeds, cap in comparisons:
-        if section not in only:
-            continue
-        for seed in range(n_seeds):
-            for task, side, agent in (("solve_ours", "ours", ours), ("solve_sb3", "sb3", theirs)):
-                labels = {"task": task, "side": side, "agent": agent, "threads": threads[side]}
-                go(section, {**labels, "seed": seed, "cap": cap, "every": every, "episodes": episodes})
-    steps, warmup, repeats = (5000, 1000, 1) if q else (50_000, 5000, 3)
-    if "throughput" in only:
+    for section in ("ac", "dqn"):
+        if section in only:
+            cap = 10_000 if q else COMPARISONS[section][2]
+            common.run_many(
+                solve_jobs(section, args.seeds, args.every, episodes, cap), args.parallel, keep(section)
+            )
+    repeats = 1 if q else 3
+    if "startup" in only:
         for r in range(repeats):
-            for side in ("ours", "sb3"):
-                task = dict(task="throughput", side=side, steps=steps, warmup=warmup, seed=r)
-                go("throughput", {**task, "threads": threads[side]})
+            for side, agent in (("ours", "actor-critic"), ("sb3", "a2c"), ("ours", "dqn"), ("sb3", "dqn")):
+                go("startup", dict(task="startup", side=side, agent=agent, seed=args.seeds[0] + r, threads=1))
+    steps, warmup = (5000, 1000) if q else (50_000, 5000)
+    if "throughput" in only:
+        sides = [
+            ("ours", None),
+            *([("baseline", str(args.baseline))] if args.baseline else []),
+            ("sb3", None),
+        ]
+        for r in range(repeats):
+            for side, pythonpath in sides:
+                task = dict(task="throughput", side=side, steps=steps, warmup=warmup, seed=r, threads=1)
+                go("throughput", task, pythonpath)
             for kind in ("gym-sync", "gym-native", "sb3-dummy"):
                 go("throughput", {"task": "raw", "side": kind, "kind": kind, "steps": steps, "seed": r})
     if "threads" in only:  # which thread count suits each side: throughput at 1 and at 2 threads
@@ -267,27 +246,30 @@ def _suffix(tag: str) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds-ac", type=int, default=5, help="seeds of ActorCritic vs A2C (default 5)")
-    parser.add_argument("--seeds-dqn", type=int, default=3, help="seeds of DQN vs SB3 DQN (default 3)")
+    parser.add_argument("--seeds", default="1000-1019", help="report seeds (>= 1000), default 1000-1019")
     parser.add_argument(
-        "--only", default="ac,dqn,throughput,tabular,threads", help="comma-separated sections"
+        "--only", default="ac,dqn,startup,throughput,tabular,threads", help="comma-separated sections"
     )
-    parser.add_argument("--tf-threads", type=int, default=1, help="TensorFlow intra- and inter-op threads")
-    parser.add_argument("--torch-threads", type=int, default=1, help="torch intra- and inter-op threads")
+    parser.add_argument("--every", type=int, default=2500, help="env steps between evaluations (both sides)")
     parser.add_argument(
-        "--quick", action="store_true", help="tiny caps and 1 seed: a smoke test of the harness"
+        "--baseline", type=Path, help="a checkout whose agents/ also runs the throughput worker"
     )
-    parser.add_argument(
-        "--report", type=Path, help="only rewrite results.md and the figure from this results.json"
-    )
+    parser.add_argument("--parallel", type=int, default=1, choices=(1, 2), help="solve runs at once")
+    parser.add_argument("--quick", action="store_true", help="tiny caps, 1 seed: a smoke test of the harness")
+    parser.add_argument("--report", type=Path, help="only rewrite results.md and the figure from this JSON")
     parser.add_argument(
         "--tag", default="", help="write bench/out/results_TAG.* (a side run), not bench/results.*"
     )
     parser.add_argument("--notes", type=Path, help="a markdown file appended to results.md as its Notes")
     args = parser.parse_args()
+    common.stop_children_with_me()
+    args.seeds = common.require_seeds(common.parse_seeds(args.seeds), "report")
+    if args.baseline and not (args.baseline / "agents" / "__init__.py").is_file():
+        common.fail(
+            f"--baseline {args.baseline}: no agents/__init__.py there (make one with git worktree add)"
+        )
     if args.quick:
-        args.seeds_ac, args.seeds_dqn = min(args.seeds_ac, 1), min(args.seeds_dqn, 1)
-        args.tag = args.tag or "quick"
+        args.seeds, args.every, args.tag = args.seeds[:1], 1000, args.tag or "quick"
     results = common.load_json(args.report) if args.report else run(args)
     tag = results["args"].get("tag") or ("quick" if results["args"]["quick"] else "")
     folder, suffix = (common.OUT, _suffix(tag)) if tag else (common.BENCH, "")
