@@ -84,24 +84,10 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             policy_kwargs=dict(net_arch=[400, 300]),
         ),
     },
-    "ddpg": {  # hyperparams/ddpg.yml: the same entries as td3.yml for these three envs
-        "Pendulum-v1": dict(
-            n_timesteps=20_000, policy="MlpPolicy", gamma=0.98, buffer_size=200_000, learning_starts=10_000,
-            noise_type="normal", noise_std=0.1, gradient_steps=1, train_freq=1, learning_rate=1e-3,
-            policy_kwargs=dict(net_arch=[400, 300]),
-        ),
-        "LunarLanderContinuous-v3": dict(
-            n_timesteps=3e5, policy="MlpPolicy", gamma=0.98, buffer_size=200_000, learning_starts=10_000,
-            noise_type="normal", noise_std=0.1, gradient_steps=1, train_freq=1, learning_rate=1e-3,
-            policy_kwargs=dict(net_arch=[400, 300]),
-        ),
-        "MountainCarContinuous-v0": dict(
-            n_timesteps=300_000, policy="MlpPolicy", noise_type="ornstein-uhlenbeck", noise_std=0.5,
-            gradient_steps=1, train_freq=1, learning_rate=1e-3, batch_size=256,
-            policy_kwargs=dict(net_arch=[400, 300]),
-        ),
-    },
+    # "ddpg": below, hyperparams/ddpg.yml's entries for these three envs are td3.yml's, key for key
 }  # fmt: skip
+
+HYPERPARAMS["ddpg"] = copy.deepcopy(HYPERPARAMS["td3"])  # hyperparams/ddpg.yml (same entries at 22e3ff2)
 
 SCORES: dict[tuple[str, str], float] = {
     # benchmark.md, "mean_reward" of one trained agent with its deterministic policy over ~150k eval steps.
