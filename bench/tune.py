@@ -181,7 +181,8 @@ def main() -> None:
     )
 
     def on_result(job: dict[str, Any], res: dict[str, Any]) -> str:
-        res.pop("curve", None) if threshold is None else None
+        if threshold is None:
+            res.pop("curve", None)  # one point: the final evaluation, already in final_mean
         results["runs"].append(res)
         results["ranking"] = rank(results["runs"], len(grid_configs), threshold)
         common.save_json(out, results)
