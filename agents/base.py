@@ -51,6 +51,13 @@ def check_count(name: str, value: Any) -> int:
     return int(value)
 
 
+def check_space(owner: str, what: str, space: gym.Space, *kinds: type[gym.Space]) -> None:
+    """Refuse a space an agent cannot handle, naming it: "DQN needs a Discrete action space, got ..."."""
+    if not isinstance(space, kinds):
+        names = " or ".join(kind.__name__ for kind in kinds)
+        raise ValueError(f"{owner} needs a {names} {what} space, got {space}")
+
+
 def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
     """`start` moving linearly to `end` over `duration` steps, then `end`; `duration` 0 means `start`."""
     if duration <= 0:

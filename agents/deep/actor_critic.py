@@ -21,7 +21,7 @@ import numpy as np
 import tensorflow as tf
 
 from agents import saving
-from agents.base import Agent
+from agents.base import Agent, check_space
 from agents.deep import networks
 from agents.deep.actor_critic_config import ActorCriticConfig
 from agents.deep.fast_forward import FastForward
@@ -48,17 +48,10 @@ class ActorCritic(Agent):
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
-        if not isinstance(observation_space, (gym.spaces.Box, gym.spaces.Discrete)):
-            raise ValueError(
-                f"{cls.__name__} needs a Box or Discrete observation space, got {observation_space}"
-            )
-        if isinstance(action_space, gym.spaces.Box):
-            if len(action_space.shape) != 1:
-                raise ValueError(
-                    f"{cls.__name__} needs a one-dimensional Box action space, got {action_space}"
-                )
-        elif not isinstance(action_space, gym.spaces.Discrete):
-            raise ValueError(f"{cls.__name__} needs a Discrete or Box action space, got {action_space}")
+        check_space(cls.__name__, "observation", observation_space, gym.spaces.Box, gym.spaces.Discrete)
+        check_space(cls.__name__, "action", action_space, gym.spaces.Discrete, gym.spaces.Box)
+        if isinstance(action_space, gym.spaces.Box) and len(action_space.shape) != 1:
+            raise ValueError(f"{cls.__name__} needs a one-dimensional Box action space, got {action_space}")
 
     # ---- setup ----------------------------------------------------------------------------------------
     @property

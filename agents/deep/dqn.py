@@ -19,7 +19,7 @@ import tensorflow as tf
 
 from agents import config as cfg
 from agents import saving
-from agents.base import linear_schedule
+from agents.base import check_space, linear_schedule
 from agents.deep import networks
 from agents.deep.off_policy import OffPolicyAgent
 from agents.deep.replay import Batch
@@ -117,12 +117,8 @@ class DQN(OffPolicyAgent):
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
-        if not isinstance(observation_space, (gym.spaces.Box, gym.spaces.Discrete)):
-            raise ValueError(
-                f"{cls.__name__} needs a Box or Discrete observation space, got {observation_space}"
-            )
-        if not isinstance(action_space, gym.spaces.Discrete):
-            raise ValueError(f"{cls.__name__} needs a Discrete action space, got {action_space}")
+        check_space(cls.__name__, "observation", observation_space, gym.spaces.Box, gym.spaces.Discrete)
+        check_space(cls.__name__, "action", action_space, gym.spaces.Discrete)
 
     @property
     def n_actions(self) -> int:
