@@ -227,3 +227,15 @@ def test_robot_maze_preset_finds_the_exact_optimum():
     value = envs.policy_evaluation(env, greedy, agent.config.gamma)
     best = envs.policy_evaluation(env, optimal, agent.config.gamma)
     assert value[start] == pytest.approx(best[start], abs=1e-9)
+
+
+def test_normalised_observations_are_clipped_and_statistics_follow_each_update():
+    agent = ActorCritic("Pendulum-v1", seed=0, n_envs=2, n_steps=5, normalize_observations=True)
+    features = keras.Model(agent.actor.inputs, agent.actor.get_layer("obs_clip_out").output)
+    agent.learn(10)  # one rollout, one update: the statistics of exactly that rollout come after it
+    assert agent.obs_moments.count == 10
+    norm = agent.actor.get_layer("obs_norm")
+    np.testing.assert_allclose(norm.moving_mean.numpy(), agent.obs_moments.mean, rtol=1e-6)
+    far = np.array([[1e6, -1e6, 0.0]], np.float32)
+    out = features(far).numpy()
+    assert np.abs(out).max() <= 10.0 + 1e-5 and out[0, 0] > 9.99 and out[0, 1] < -9.99  # SB3 clips at 10
