@@ -14,6 +14,8 @@ that worker held and fails them all (BrokenProcessPool). The pool below watches 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import multiprocessing
 import os
 import shutil
@@ -77,6 +79,7 @@ def remove_folder(out: str | None) -> None:
 
 def _serve(conn: Connection) -> None:
     """A worker's life: take (index, fn, kwargs), send back (index, result), until told None."""
+    _die_with_the_driver()
     for key, value in TF_THREADS.items():
         os.environ.setdefault(key, value)  # before any job imports TensorFlow
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
@@ -89,6 +92,18 @@ def _serve(conn: Connection) -> None:
             return
         index, fn, kwargs = task
         conn.send((index, call_job(fn, kwargs)))
+
+
+def _die_with_the_driver() -> None:
+    """Linux: the kernel kills this worker when the driver dies, even by SIGKILL. Otherwise an orphan would
+    finish its run and write into a folder that a `--resume` of the same sweep is redoing."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the worker still stops at its next recv()
+        pass
+    if os.getppid() == 1:  # the driver died before the call above
+        os._exit(1)
 
 
 class _Worker:

@@ -151,11 +151,11 @@ def resume_sweep(
         run["out"] = str(out / run["folder"])
         finished = read_result(run["out"])
         if finished is not None:
-            run.update(ok=True, **finished)
+            run.update(ok=True, attempts=0, **finished)  # 0: kept from an earlier session of the sweep
             continue
         clear_unfinished(run["out"])  # a partial run is redone from scratch
         todo.append(i)
-    if verbose and len(todo) < len(runs):
+    if len(todo) < len(runs):  # on stderr like the progress lines, --json or not
         print(f"{len(runs) - len(todo)} of {len(runs)} runs already finished in {out}", file=sys.stderr)
 
     def record(k: int, result: dict[str, Any]) -> None:
@@ -207,6 +207,7 @@ def summarise(runs: list[dict[str, Any]], points: list[dict[str, str]]) -> dict[
             **({"point": r["point"]} if r["point"] else {}),
             "ok": r["ok"],
             "out": r["out"],
+            "attempts": r.get("attempts", 0),
         }
         keys = ("mean_return", "std_return", "num_timesteps", "train_seconds") if r["ok"] else ("error",)
         rows.append({**row, **{k: r[k] for k in keys}})

@@ -102,3 +102,47 @@ def test_a_token_the_cluster_does_not_know_is_refused_in_one_line(cluster, tmp_p
     last = done.stderr.strip().splitlines()[-1]
     assert last.startswith(f"the Ray cluster at {cluster.address} refused our token")
     assert "ray get-auth-token" in last
+
+
+def test_train_py_sweeps_on_the_cluster_as_it_does_locally(cluster, tmp_path):
+    """The command a person types: the same per-seed results as the local pool, whole run folders under OUT
+    (saves, metrics, TensorBoard, figures) though the worker node could see neither the code nor OUT."""
+    import subprocess
+
+    sweep = [
+        sys.executable,
+        str(ray_cluster.ROOT / "train.py"),
+        "--agent",
+        "q-learning",
+        "--env",
+        "RobotMaze-v0",
+    ]
+    sweep += ["--seeds", "0-3", "--timesteps", "20000", "--json", "--no-progress"]
+
+    def run(*extra: str) -> dict:
+        done = subprocess.run(
+            [*sweep, *extra],
+            env=cluster.driver_env(),
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=tmp_path,
+        )
+        assert done.returncode == 0, done.stderr[-3000:]
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    local = run("--out", str(tmp_path / "local"), "--workers", "2")
+    out = tmp_path / "OUT"
+    remote = run("--out", str(out), "--backend", "ray", "--ray-address", cluster.address)
+    keys = ("seed", "ok", "mean_return", "std_return", "num_timesteps")
+    assert [{k: r[k] for k in keys} for r in remote["seeds"]] == [
+        {k: r[k] for k in keys} for r in local["seeds"]
+    ]
+    assert remote["backend"] == "ray" and remote["failed"] == 0
+    for s in range(4):
+        folder = out / f"seed_{s}"
+        assert is_finished(folder)
+        assert {"model", "metrics.csv", "tensorboard", "learning_curve.png", "policy.png", "run.json"} <= {
+            p.name for p in folder.iterdir()
+        }
+    assert (out / "summary.json").is_file() and (out / "learning_curves.png").is_file()
