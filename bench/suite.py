@@ -44,6 +44,9 @@ class Row:
     seconds_share: float = 1.0  # our median seconds <= this x SB3's
     issue: int = 15
     default: bool = True
+    defaults: bool = False
+    """Both sides with their library's defaults (ours: no preset; SB3: its defaults, one env): the target is
+    then SB3's own mean, the issue-13 check that our defaults are no worse than SB3's."""
 
     @property
     def score(self) -> float:
@@ -66,6 +69,19 @@ ROWS = [
     # not asked for by an issue; run them with --rows
     Row("ddpg-lunarcont", "ddpg", "ddpg", "LunarLanderContinuous-v3", 300_000, 230.2, 0.5, 14, False),
     Row("ddpg-mcc", "ddpg", "ddpg", "MountainCarContinuous-v0", 300_000, 93.5, 0.5, 14, False),
+    # issue 13: the defaults (no preset) no worse than SB3's defaults on Acrobot (rl-zoo3's budgets)
+    Row(
+        "ac-acrobot-defaults",
+        "actor-critic",
+        "a2c",
+        "Acrobot-v1",
+        500_000,
+        float("nan"),
+        1.0,
+        13,
+        defaults=True,
+    ),
+    Row("dqn-acrobot-defaults", "dqn", "dqn", "Acrobot-v1", 100_000, float("nan"), 1.0, 13, defaults=True),
 ]
 BY_ID = {row.id: row for row in ROWS}
 
@@ -119,6 +135,7 @@ def plan(rows: list[Row], seeds: list[int], episodes: int, timeout: float | None
                     eval_seed=EVAL_SEED, threads=1,
                     **({"task": "train_ours", "agent": row.agent} if side == "ours"
                        else {"task": "train_sb3", "algo": row.algo}),
+                    **({"defaults": True} if row.defaults else {}),
                 )  # fmt: skip
                 label = f"{row.id} {side} seed {seed}"
                 jobs.append(dict(script=WORKER, task=task, timeout=timeout or 600 + steps / 20, label=label,
@@ -219,8 +236,11 @@ def verdict(row: Row, ours: dict[str, Any], theirs: dict[str, Any], n: int) -> s
     if ours["n_ok"] == 0:
         return "not measured"
     misses = []
-    if ours["mean"] < row.target:
-        misses.append(f"mean {ours['mean']:,.1f} < {row.target:,.1f}")
+    target = theirs.get("mean", float("nan")) if row.defaults else row.target
+    if not ours["mean"] >= target:
+        misses.append(
+            f"mean {ours['mean']:,.1f} < {target:,.1f}" + (" (SB3's defaults)" if row.defaults else "")
+        )
     if ours["failed"] or ours["learned"] < n:
         misses.append(f"{n - ours['learned']} of {n} seeds did not learn")
     ratio = ours["seconds"] / theirs["seconds"] if theirs.get("n_ok") else None
@@ -230,7 +250,7 @@ def verdict(row: Row, ours: dict[str, Any], theirs: dict[str, Any], n: int) -> s
         misses.append(f"seconds {ratio:.2f}x SB3's > {row.seconds_share}x")
     if misses:
         return "NOT met: " + "; ".join(misses)
-    thin = ours["ci95_low"] < row.target or ratio > 0.95 * row.seconds_share
+    thin = ours["ci95_low"] < target or ratio > 0.95 * row.seconds_share
     return f"met ({ratio:.2f}x SB3's seconds)" + (", no margin: measure a second sample" if thin else "")
 
 

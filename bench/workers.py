@@ -83,8 +83,10 @@ def train_ours(
     every: int = 0,
     threshold: float | None = None,
     overrides: dict[str, Any] | None = None,
+    defaults: bool = False,
 ) -> dict[str, Any]:
-    """`make_agent(agent, env, seed=seed, **overrides)` (its preset), trained for `budget` steps."""
+    """`make_agent(agent, env, seed=seed, **overrides)` (its preset; with `defaults`, the class's own defaults
+    and no preset), trained for `budget` steps."""
     pinned = common.pin_threads("tf", threads)
     import agents
     from agents import make_agent
@@ -97,7 +99,10 @@ def train_ours(
     clock = common.Stopwatch()
     evaluations = Evaluations(clock, env, episodes, eval_seed)
     clock.start()
-    model = make_agent(agent, env, seed=seed, **(overrides or {}))
+    if defaults:
+        model = agents.agent_class(agent)(env, seed=seed, **(overrides or {}))
+    else:
+        model = make_agent(agent, env, seed=seed, **(overrides or {}))
     setup = clock.stop()
     clock.start()
     chunk, before = every or budget, -1
@@ -125,8 +130,10 @@ def train_sb3(
     threads: int = 1,
     every: int = 0,
     threshold: float | None = None,
+    defaults: bool = False,
 ) -> dict[str, Any]:
-    """SB3's `algo` with rl-zoo3's hyperparameters (zoo.py), one learn(budget) call."""
+    """SB3's `algo` with rl-zoo3's hyperparameters (zoo.py; with `defaults`, SB3's own defaults and one env),
+    one learn(budget) call."""
     pinned = common.pin_threads("torch", threads)
     import zoo
     from stable_baselines3.common.callbacks import BaseCallback
@@ -135,7 +142,7 @@ def train_sb3(
     clock = common.Stopwatch()
     evaluations = Evaluations(clock, env, episodes, eval_seed)
     clock.start()
-    model, norm = zoo.sb3_model(algo, env, seed, budget)
+    model, norm = zoo.sb3_defaults(algo, env, seed) if defaults else zoo.sb3_model(algo, env, seed, budget)
     setup = clock.stop()
 
     def evaluate() -> float:
@@ -164,9 +171,9 @@ def train_sb3(
     clock.stop()
     if not callback.solved and (not evaluations.curve or evaluations.curve[-1][1] != model.num_timesteps):
         evaluate()  # the budget reached between two evaluations: judge the final policy too
+    zoo_hp = "SB3 defaults" if defaults else {**zoo.hyperparameters(algo, env), "zoo_commit": zoo.ZOO_COMMIT}
     return evaluations.result(
-        model.num_timesteps, budget, threshold, setup_seconds=setup,
-        hyperparameters={**zoo.hyperparameters(algo, env), "zoo_commit": zoo.ZOO_COMMIT},
+        model.num_timesteps, budget, threshold, setup_seconds=setup, hyperparameters=zoo_hp,
         stable_baselines3=sb3_version, vec_normalize=norm is not None, **pinned,
     )  # fmt: skip
 

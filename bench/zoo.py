@@ -180,6 +180,17 @@ def sb3_model(algo: str, env_id: str, seed: int, total_timesteps: int | None = N
     return cls(policy, venv, seed=seed, device="cpu", verbose=0, **hp), norm
 
 
+def sb3_defaults(algo: str, env_id: str, seed: int) -> tuple[Any, None]:
+    """SB3's `algo` as a new user makes it: `A2C("MlpPolicy", env)`, every default, one env."""
+    from stable_baselines3 import A2C, DQN
+    from stable_baselines3.common.env_util import make_vec_env
+
+    cls = {"a2c": A2C, "dqn": DQN}[algo]
+    return cls(
+        "MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), seed=seed, device="cpu", verbose=0
+    ), None
+
+
 class Greedy:
     """An SB3 model behind `agents.evaluate`: predict(obs, deterministic) -> action, one raw observation in.
 
