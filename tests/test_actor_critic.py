@@ -59,6 +59,7 @@ def cartpole_observations(n: int = 64) -> np.ndarray:
     return np.random.default_rng(0).uniform(-0.5, 0.5, (n, 4)).astype(np.float32)
 
 
+@pytest.mark.slow
 def test_cartpole_preset_learns_quickly():
     agent = make_agent("actor-critic", "CartPole-v1", seed=0)
     assert np.mean(evaluate(agent, "CartPole-v1", 5, seed=0)) < 100  # the untrained policy
@@ -217,6 +218,7 @@ def test_bad_hyperparameters_and_spaces_are_refused():
         ActorCritic("Pendulum-v1", vectorization="native")
 
 
+@pytest.mark.slow
 def test_robot_maze_preset_finds_the_exact_optimum():
     env = gym.make("RobotMaze-v0")
     agent = make_agent("actor-critic", env, seed=0)

@@ -123,6 +123,7 @@ def test_a_folder_is_finished_only_once_its_result_is_written(tmp_path):
 # ---- Ray ------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_ray_in_process_gives_the_local_floats_and_redoes_a_killed_actors_run(tmp_path):
     pytest.importorskip("ray")
     jobs = [maze_job(s, tmp_path / "ray" / f"seed_{s}", timesteps=60_000) for s in SEEDS]

@@ -23,7 +23,10 @@ from experiment.jobs import is_finished
 
 pytest.importorskip("ray")
 PROBLEM = ray_cluster.unshare_problem()
-pytestmark = pytest.mark.skipif(PROBLEM is not None, reason=f"no hidden worker node: {PROBLEM}")
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(PROBLEM is not None, reason=f"no hidden worker node: {PROBLEM}"),
+]
 SEEDS = [0, 1, 2, 3]
 
 

@@ -66,6 +66,7 @@ def test_replay_ring_buffer_keeps_the_latest_and_round_trips():
         ReplayBuffer(3, (4,), np.dtype(np.float32)).set_state(buf.state())
 
 
+@pytest.mark.slow
 def test_cartpole_short_run_clearly_improves():
     hp = {**preset("dqn", "CartPole-v1")["hyperparameters"], "epsilon_decay_steps": 4000}
     agent = DQN("CartPole-v1", seed=0, **hp).learn(8000)
@@ -76,6 +77,7 @@ def test_cartpole_short_run_clearly_improves():
     assert agent._update.experimental_get_tracing_count() == 1  # 28 update blocks, one trace
 
 
+@pytest.mark.slow
 def test_maze_greedy_policy_earns_the_exact_optimum():
     entry = preset("dqn", "RobotMaze-v0")
     gamma = entry["hyperparameters"]["gamma"]

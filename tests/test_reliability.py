@@ -329,6 +329,7 @@ def cli(saves, tmp_path_factory: pytest.TempPathFactory) -> dict:
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("case", "says"),
     [
@@ -349,6 +350,7 @@ def test_bad_saves_and_nans_exit_2_with_one_line(cli: dict, case: str, says: str
     assert not cli["marker"].exists(), "the Lambda layer's code ran"
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_from_its_checkpoint(cli: dict) -> None:
     """train.py: "a killed run resumes from its last checkpoint"; metrics.csv drops the rows past it."""
     killed, run = cli["killed"], cli["run"]

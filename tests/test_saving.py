@@ -144,6 +144,7 @@ KILL_LOOP = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_sigkill_at_random_moments_never_leaves_a_broken_save(tmp_path) -> None:
     """Kill a train-and-save loop 12 times at random moments; every time the save loads."""
     path = tmp_path / "s"

@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # train.py in subprocesses
+
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN = str(ROOT / "train.py")
 MAZE_RUN = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--timesteps", "3000", "--episodes", "2"]

@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 from ray_cluster import descendants
 
+pytestmark = pytest.mark.slow  # train.py in subprocesses
+
 REPO = Path(__file__).resolve().parents[1]
 SEEDS = "0-3"
 SWEEP = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--seeds", SEEDS, "--timesteps", "60000"]

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+pytestmark = pytest.mark.slow  # train.py in subprocesses
+
 REPO = Path(__file__).resolve().parents[1]
 KEYS = (
     "agent",
