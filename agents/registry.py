@@ -26,6 +26,8 @@ AGENTS: dict[str, str] = {
     "sarsa": "agents.tabular.td_control:Sarsa",
     "expected-sarsa": "agents.tabular.td_control:ExpectedSarsa",
     "tabular-actor-critic": "agents.tabular.actor_critic:TabularActorCritic",
+    "ddpg": "agents.deep.ddpg:DDPG",
+    "td3": "agents.deep.td3:TD3",
 }
 """make_agent's names, each with "module:Class". Modules are imported on first use, so tabular work never
 imports TensorFlow."""

@@ -153,17 +153,7 @@ class DQN(OffPolicyAgent):
         return {"optimizer": (adam, self.q_network.trainable_variables)}
 
     def _compile(self) -> None:
-        c = self.config
-        block = (c.gradient_steps, c.batch_size)
-        obs_spec = tf.TensorSpec(block + self._obs_shape, tf.as_dtype(self._obs_dtype))
-        signature = Batch(
-            obs=obs_spec,
-            actions=tf.TensorSpec(block, tf.int32),
-            rewards=tf.TensorSpec(block, tf.float32),
-            next_obs=obs_spec,
-            terminated=tf.TensorSpec(block, tf.float32),
-        )
-        self._update = tf.function(self._update_step, input_signature=list(signature))
+        self._update = tf.function(self._update_step, input_signature=self._batch_signature())
         online, target = self.q_network, self.target_networks["q_network"]
         self._sync_target = tf.function(
             lambda: networks.polyak_update(online.weights, target.weights, self.config.tau)

@@ -140,7 +140,8 @@ def _op(layer: keras.layers.Layer, index: dict[int, int]) -> Op | None:
         eye = np.eye(layer.num_tokens, dtype=np.float32)
         return lambda x, w: eye[x.astype(np.int64)]
     if isinstance(layer, keras.layers.Rescaling):
-        scale, offset = np.float32(layer.scale), np.float32(layer.offset)
+        # a scalar or one value per feature (DDPG's and TD3's actors map tanh to each action's bounds)
+        scale, offset = np.asarray(layer.scale, np.float32), np.asarray(layer.offset, np.float32)
         return lambda x, w: x.astype(np.float32) * scale + offset
     if isinstance(layer, (keras.layers.BatchNormalization, keras.layers.LayerNormalization)):
         axis = layer.axis if isinstance(layer.axis, int) else tuple(layer.axis)

@@ -49,14 +49,21 @@ def observation_dtype(space: gym.Space) -> np.dtype:
     return np.dtype(np.int64) if isinstance(space, gym.spaces.Discrete) else np.dtype(np.float32)
 
 
-def dense(units: int, activation: Any = None, gain: float | None = None, name: str | None = None) -> Any:
+def dense(
+    units: int,
+    activation: Any = None,
+    gain: float | None = None,
+    name: str | None = None,
+    dtype: str | None = None,
+) -> Any:
     """A Dense layer with its own initialiser instance: orthogonal with `gain`, or Keras' default.
 
     A Keras 3 initialiser instance without a seed repeats its values, so sharing one between layers of the
-    same shape would start them identical; a fresh instance per layer draws its own seed.
+    same shape would start them identical; a fresh instance per layer draws its own seed. `dtype` is a
+    Keras dtype policy such as "mixed_bfloat16" (None: the global one, float32).
     """
     init = "glorot_uniform" if gain is None else keras.initializers.Orthogonal(gain=gain)
-    return keras.layers.Dense(units, activation=activation, kernel_initializer=init, name=name)
+    return keras.layers.Dense(units, activation=activation, kernel_initializer=init, name=name, dtype=dtype)
 
 
 def mlp(

@@ -20,6 +20,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import keras
 import numpy as np
+import tensorflow as tf
 
 from agents import saving
 from agents.base import Agent
@@ -92,6 +93,19 @@ class OffPolicyAgent(Agent):
     def _compile(self) -> None:
         """Trace the update for the networks in use (called again after a load installs saved ones)."""
         raise NotImplementedError
+
+    def _batch_signature(self) -> list[tf.TensorSpec]:
+        """The update's inputs: a block of (gradient_steps, batch_size) transitions, as the buffer holds them.
+
+        Fixed shapes and dtypes, so the update is traced once: a retraced tf.function is slower than eager.
+        """
+        c, buffer = self.config, self.replay_buffer
+        block = (c.gradient_steps, c.batch_size)
+
+        def spec(array: np.ndarray) -> tf.TensorSpec:
+            return tf.TensorSpec(block + array.shape[1:], tf.as_dtype(array.dtype))
+
+        return [spec(getattr(buffer, name)) for name in Batch._fields]
 
     def _explore(self, obs: np.ndarray) -> np.ndarray | int:
         """The action to take in training (as stored in the buffer)."""
