@@ -1,4 +1,4 @@
-"""Env steps per second of our DDPG/TD3 against SB3's, training with one gradient step per env step (issue 14).
+"""Env steps per second of our DDPG/TD3 and SB3's, training with one gradient step per env step (issue 14).
 
     python bench/offpolicy_speed.py [--algos td3,ddpg] [--env Pendulum-v1] [--steps 1500] [--repeats 3]
                                     [--variants float32,mixed_bfloat16,float32-xla] [--no-sb3]
@@ -7,7 +7,8 @@ Each measurement is its own process (bench/common.py), TensorFlow and torch pinn
 agent with rl-zoo3's hyperparameters for the env (ours: the preset with `learning_starts` 500; SB3: zoo.py's
 model, learning_starts 500), train 600 steps (past learning_starts: the update is traced and has run), then
 time `steps` more env steps, every one followed by one update. Ours and SB3's alternate, so a machine whose
-load changes affects both alike; the table gives each variant's median steps/s and its ratio to SB3's.
+load changes affects both alike; the table gives each variant's median steps/s and its ratio to SB3's, in
+wall-clock seconds and in CPU seconds of the process (steadier than the wall clock on a loaded machine).
 Variants of ours: the preset as it is, `dtype_policy` mixed_bfloat16, and `-xla` (the update compiled with
 jit_compile=True, by a subclass here: not an option of the agents).
 """
@@ -15,6 +16,7 @@ jit_compile=True, by a subclass here: not an option of the agents).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -26,7 +28,7 @@ WARMUP, LEARNING_STARTS = 600, 500
 
 
 def ours(algo: str, env: str, steps: int, variant: str, threads: int = 1) -> dict[str, Any]:
-    pinned = common.pin_threads("tf", threads)
+    common.pin_threads("tf", threads)
     import tensorflow as tf
 
     from agents import make_agent
@@ -42,10 +44,11 @@ def ours(algo: str, env: str, steps: int, variant: str, threads: int = 1) -> dic
         )
         agent._concrete_update = None
     agent.learn(WARMUP)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     agent.learn(steps)
-    seconds = time.perf_counter() - started
-    return {"steps_per_s": steps / seconds, "in_numpy": agent._acting.in_numpy, **pinned}
+    seconds, cpu = time.perf_counter() - started, time.process_time() - cpu
+    numpy_acting = agent._acting.in_numpy
+    return {"steps_per_s": steps / seconds, "cpu_steps_per_s": steps / cpu, "in_numpy": numpy_acting}
 
 
 def sb3(algo: str, env: str, steps: int, threads: int = 1) -> dict[str, Any]:
@@ -56,10 +59,10 @@ def sb3(algo: str, env: str, steps: int, threads: int = 1) -> dict[str, Any]:
     model, _ = zoo.sb3_model(algo, env, seed=0)
     model.learning_starts = LEARNING_STARTS
     model.learn(WARMUP)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     model.learn(steps, reset_num_timesteps=False)
-    seconds = time.perf_counter() - started
-    return {"steps_per_s": steps / seconds, **pinned}
+    seconds, cpu = time.perf_counter() - started, time.process_time() - cpu
+    return {"steps_per_s": steps / seconds, "cpu_steps_per_s": steps / cpu, **pinned}
 
 
 def main() -> None:
@@ -74,6 +77,7 @@ def main() -> None:
     common.stop_children_with_me()
     sides = [("ours", v) for v in args.variants.split(",")] + ([] if args.no_sb3 else [("sb3", "")])
     results: dict[tuple[str, str, str], list[float]] = {}
+    cpu_results: dict[tuple[str, str, str], list[float]] = {}
     for algo in args.algos.split(","):
         for repeat in range(args.repeats):
             for side, variant in sides:
@@ -86,17 +90,24 @@ def main() -> None:
                     common.log(f"{label} (repeat {repeat}): {result['error']}")
                     continue
                 results.setdefault((algo, side, variant), []).append(result["steps_per_s"])
-                common.log(f"{label} (repeat {repeat}): {result['steps_per_s']:.1f} steps/s")
+                cpu_results.setdefault((algo, side, variant), []).append(result["cpu_steps_per_s"])
+                common.log(
+                    f"{label} (repeat {repeat}): {result['steps_per_s']:.1f} steps/s, "
+                    f"{result['cpu_steps_per_s']:.1f} per CPU second"
+                )
     rows = []
-    for (algo, side, variant), values in results.items():
-        median = statistics.median(values)
-        reference = results.get((algo, "sb3", ""))
-        ratio = statistics.median(reference) / median if reference else float("nan")
+    for key in results:
+        algo, side, variant = key
         label = "SB3" if side == "sb3" else f"ours ({variant})"
-        runs = ", ".join(f"{v:.0f}" for v in values)
-        rows.append([algo, label, f"{median:.1f}", runs, f"{ratio:.2f}"])
-    headers = ["algo", "side", "median steps/s", "runs", "seconds vs SB3"]
-    print(f"\n{args.env}, {args.steps} timed steps per run, 1 thread, {common.machine().get('cpu', '')}")
+        row = [algo, label]
+        for table in (results, cpu_results):
+            median, reference = statistics.median(table[key]), table.get((algo, "sb3", ""))
+            ratio = statistics.median(reference) / median if reference else float("nan")
+            row += [f"{median:.1f}", ", ".join(f"{v:.0f}" for v in table[key]), f"{ratio:.2f}"]
+        rows.append(row)
+    headers = ["algo", "side", "steps/s (median)", "runs", "seconds vs SB3"]
+    headers += ["steps per CPU s (median)", "runs", "CPU seconds vs SB3"]
+    print(f"\n{args.env}, {args.steps} timed steps per run, 1 thread, load average {os.getloadavg()[0]:.1f}")
     print(common.md_table(headers, rows))
 
 

@@ -159,7 +159,8 @@ class DDPG(OffPolicyAgent):
     def _run_update(self, *inputs: np.ndarray) -> dict[str, Any]:
         """The traced update, called as its concrete function (traced on the first call).
 
-        That skips tf.function's matching of the arguments against its signature: SPEEDUP.
+        That skips tf.function's matching of the arguments against its signature, about 1 ms a call on a
+        loaded machine: TD3 on Pendulum with (64, 64) networks took 197 against 162 env steps/s.
         """
         if self._concrete_update is None:
             self._concrete_update = self._update.get_concrete_function()
