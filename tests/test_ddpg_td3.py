@@ -321,6 +321,7 @@ def test_mixed_bfloat16_hidden_layers_train_save_and_act_as_their_model(tmp_path
     assert_same_agent(agent, DDPG.load(tmp_path / "bf16", env=Reach()))
 
 
+@pytest.mark.slow
 def test_train_py_trains_resumes_and_evaluates_td3(tmp_path):
     """The CLI for a Box-action agent: --json, the run folder, --resume of the run, --evaluate of its save."""
     import json
