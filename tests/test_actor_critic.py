@@ -239,3 +239,46 @@ def test_normalised_observations_are_clipped_and_statistics_follow_each_update()
     far = np.array([[1e6, -1e6, 0.0]], np.float32)
     out = features(far).numpy()
     assert np.abs(out).max() <= 10.0 + 1e-5 and out[0, 0] > 9.99 and out[0, 1] < -9.99  # SB3 clips at 10
+
+
+def test_return_normalizer_is_vecnormalize_arithmetic():
+    from agents.deep.normalization import ReturnNormalizer
+
+    rng = np.random.default_rng(0)
+    rewards = rng.normal(-3.0, 2.0, (30, 3))
+    done = rng.random((30, 3)) < 0.1
+    norm = ReturnNormalizer(3, gamma=0.9)
+    returns, seen = np.zeros(3), []
+    for t in range(30):
+        returns = 0.9 * returns + rewards[t]  # SB3: returns * gamma + reward, then ret_rms.update(returns)
+        seen.append(returns.copy())
+        expected = np.clip(rewards[t] / np.sqrt(np.var(seen) + 1e-8), -10, 10)
+        np.testing.assert_allclose(norm(rewards[t], done[t]), expected, rtol=1e-10)
+        returns[done[t]] = 0.0  # a finished episode's return starts again
+    assert norm.moments.count == 90
+    assert np.abs(ReturnNormalizer(1, 0.99)(np.array([5.0]), np.array([False]))).max() == 10  # clipped
+
+
+def test_normalized_rewards_are_what_the_update_learns_from_and_are_saved(tmp_path):
+    from agents.deep.normalization import ReturnNormalizer
+
+    agent = ActorCritic(Counter(), seed=0, n_envs=2, n_steps=40, normalize_rewards=True, reward_scale=0.5)
+    agent.learn(2 * 25)  # 25 rows, no update yet: every reward of the Counter is 1
+    r, replay = agent.rollout, ReturnNormalizer(2, agent.config.gamma)
+    expected = [0.5 * replay(np.ones(2), r.done[t] > 0) for t in range(25)]
+    np.testing.assert_allclose(r.rewards[:25], expected, rtol=1e-6)
+    assert agent.episode_returns[:4] == [3.0, 3.0, 5.0, 5.0]  # reported raw
+    agent = ActorCritic("Pendulum-v1", seed=0, n_envs=2, n_steps=5, normalize_rewards=True)
+    agent.learn(420)
+    agent.save(tmp_path / "run")
+    first, second = ActorCritic.load(tmp_path / "run"), ActorCritic.load(tmp_path / "run")
+    for loaded in (first, second):
+        saved, restored = agent.reward_normalizer.moments, loaded.reward_normalizer.moments
+        assert restored.count == saved.count == 420
+        np.testing.assert_array_equal(restored.var, saved.var)
+    first.learn(200)
+    second.learn(200)
+    assert same_weights(first.actor, second.actor) and same_weights(first.critic, second.critic)
+    assert first.reward_normalizer.moments.var == second.reward_normalizer.moments.var
+    with pytest.raises(TypeError, match="normalize_rewards"):
+        ActorCritic("Pendulum-v1", normalize_rewards="yes")

@@ -25,7 +25,7 @@ from agents.base import Agent, check_space
 from agents.deep import networks
 from agents.deep.actor_critic_config import ActorCriticConfig
 from agents.deep.fast_forward import FastForward
-from agents.deep.normalization import RunningMoments, normalize_observations
+from agents.deep.normalization import ReturnNormalizer, RunningMoments, normalize_observations
 from agents.deep.policies import (
     categorical_entropy,
     categorical_log_prob,
@@ -93,6 +93,7 @@ class ActorCritic(Agent):
             self.log_std = keras.Variable(np.full(shape, c.log_std_init, np.float32), name="log_std")
         obs_dim = int(np.prod(self.observation_space.shape)) if self.observation_space.shape else 1
         self.obs_moments = RunningMoments(obs_dim)
+        self.reward_normalizer = ReturnNormalizer(c.n_envs, c.gamma) if c.normalize_rewards else None
         self.runner = VectorRunner(self.env, c.n_envs)
         self.rollout = Rollout(c.n_steps, c.n_envs, self.observation_space, self.action_space)
         self._compile()
@@ -221,9 +222,13 @@ class ActorCritic(Agent):
         if self.runner.obs is None:
             self.runner.reset(self._reset_seed())
             self.rollout.t = 0
+            if self.reward_normalizer is not None:
+                self.reward_normalizer.restart()
         obs = self.runner.obs
         actions = self._act_numpy(obs, self.rng)
         step = self.runner.step(self._env_actions(actions))
+        if self.reward_normalizer is not None:  # what the update learns from; episode returns stay raw
+            step.rewards = self.reward_normalizer(step.rewards, step.done)
         self.rollout.add(obs, actions, step, self.config.reward_scale)
         self.num_timesteps += self.config.n_envs
         if self.rollout.full:
@@ -272,6 +277,8 @@ class ActorCritic(Agent):
             **networks.optimizer_arrays("critic", self.critic_optimizer),
         )
         state = self.obs_moments.arrays()
+        if self.reward_normalizer is not None:
+            state.update(self.reward_normalizer.moments.arrays())
         if self.log_std is not None:
             state["log_std"] = self.log_std.numpy()
         np.savez(folder / "state.npz", **state)
@@ -295,6 +302,8 @@ class ActorCritic(Agent):
         """Adopt the saved networks (a subclass's architecture comes back as saved), then their optimisers."""
         extra = state["state"]
         self.obs_moments.set_arrays(extra)
+        if self.reward_normalizer is not None:
+            self.reward_normalizer.moments.set_arrays(extra)
         if self.log_std is not None:
             if "log_std" not in extra or extra["log_std"].shape != tuple(self.log_std.shape):
                 raise ValueError("state.npz lacks a log_std of the action space's shape")

@@ -42,6 +42,9 @@ class ActorCriticConfig:
     """Standardise the advantages of each update before the actor uses them."""
     normalize_observations: bool = False
     """Box observations are normalised inside both models by running mean and variance, clipped to +-10."""
+    normalize_rewards: bool = False
+    """Rewards are divided by the running std of each env's discounted return (gamma), clipped to +-10, as
+    SB3's VecNormalize(norm_reward=True) does; applied before reward_scale. Episode returns stay raw."""
     reward_scale: float = 1.0
     """Rewards are multiplied by this for learning (episode returns are reported unscaled)."""
     log_std_init: float = 0.0

@@ -1,4 +1,5 @@
-"""Observation normalisation inside the models, so a saved actor or critic maps raw observations itself.
+"""Observation normalisation inside the models, so a saved actor or critic maps raw observations itself;
+and reward normalisation by the discounted return's running scale (`ReturnNormalizer`, at the bottom).
 
 The model's first layers compute clip((x - mean) / sqrt(var + 1e-8), -10, 10): an inference-only
 BatchNormalization without scale or shift (its moving statistics are the agent's running moments) and a
@@ -30,9 +31,12 @@ def normalize_observations(x: keras.KerasTensor) -> keras.KerasTensor:
 
 
 class RunningMoments:
-    """Running count, mean and variance of observations (Chan et al.'s parallel merge), in float64."""
+    """Running count, mean and variance of observations (Chan et al.'s parallel merge), in float64.
 
-    def __init__(self, dim: int) -> None:
+    `prefix` names the arrays in a save ("obs_mean", ...; "ret_mean", ... for the return's moments)."""
+
+    def __init__(self, dim: int, prefix: str = "obs") -> None:
+        self.prefix = prefix
         self.count = 0.0
         self.mean = np.zeros(dim)
         self.var = np.ones(dim)
@@ -51,14 +55,19 @@ class RunningMoments:
         self.count = total
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {"obs_count": np.asarray(self.count), "obs_mean": self.mean, "obs_var": self.var}
+        p = self.prefix
+        return {f"{p}_count": np.asarray(self.count), f"{p}_mean": self.mean, f"{p}_var": self.var}
 
     def set_arrays(self, arrays: dict[str, np.ndarray]) -> None:
-        if arrays["obs_mean"].shape != self.mean.shape or arrays["obs_var"].shape != self.var.shape:
-            raise ValueError(f"saved observation statistics have shape {arrays['obs_mean'].shape}")
-        self.count = float(arrays["obs_count"])
-        self.mean = arrays["obs_mean"].astype(np.float64)
-        self.var = arrays["obs_var"].astype(np.float64)
+        count, mean, var = (arrays.get(f"{self.prefix}_{k}") for k in ("count", "mean", "var"))
+        if count is None or mean is None or var is None:
+            raise ValueError(f"the save lacks the running statistics {self.prefix}_count/mean/var")
+        if mean.shape != self.mean.shape or var.shape != self.var.shape:
+            shape = self.mean.shape
+            raise ValueError(f"saved {self.prefix} statistics have shape {mean.shape}, expected {shape}")
+        self.count = float(count)
+        self.mean = mean.astype(np.float64)
+        self.var = var.astype(np.float64)
 
     def write_into(self, models: list[keras.Model]) -> None:
         """Copy the statistics into every model's normalisation layer."""
@@ -67,3 +76,29 @@ class RunningMoments:
                 if isinstance(layer, keras.layers.BatchNormalization) and layer.name == NORM_LAYER:
                     layer.moving_mean.assign(self.mean.astype(np.float32))
                     layer.moving_variance.assign(self.var.astype(np.float32))
+
+
+class ReturnNormalizer:
+    """Stable-Baselines3 VecNormalize's `norm_reward`, for the rewards an update learns from.
+
+    Per env a running discounted return G <- gamma G + r (zeroed when its episode ends); the variance of G
+    over every env and step so far is a running estimate, and each reward is divided by its standard
+    deviation and clipped to +-10. Rewards on the scale of a unit return let one set of learning rates
+    serve envs whose returns are -500 (Acrobot) or -1000 (Pendulum). Episode returns stay raw.
+    """
+
+    def __init__(self, n_envs: int, gamma: float, clip: float = CLIP) -> None:
+        self.gamma, self.clip = gamma, clip
+        self.returns = np.zeros(n_envs)
+        self.moments = RunningMoments(1, prefix="ret")
+
+    def restart(self) -> None:
+        """New episodes in every env (a reset, a load): no discounted return carried over."""
+        self.returns[:] = 0.0
+
+    def __call__(self, rewards: np.ndarray, done: np.ndarray) -> np.ndarray:
+        self.returns = self.returns * self.gamma + rewards
+        self.moments.update(self.returns[:, None])
+        scaled = np.clip(rewards / np.sqrt(self.moments.var[0] + 1e-8), -self.clip, self.clip)
+        self.returns[done] = 0.0
+        return scaled
