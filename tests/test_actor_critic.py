@@ -282,3 +282,53 @@ def test_normalized_rewards_are_what_the_update_learns_from_and_are_saved(tmp_pa
     assert first.reward_normalizer.moments.var == second.reward_normalizer.moments.var
     with pytest.raises(TypeError, match="normalize_rewards"):
         ActorCritic("Pendulum-v1", normalize_rewards="yes")
+
+
+def test_gsde_log_std_is_the_spread_of_the_noise_it_samples():
+    from agents.deep.policies import gsde_log_std, gsde_noise, sample_gsde_matrices
+
+    rng = np.random.default_rng(0)
+    features = rng.normal(size=(3, 5)).astype(np.float32)
+    log_std = rng.normal(-0.5, 0.3, (5, 2)).astype(np.float32)
+    draws = np.stack([gsde_noise(features, sample_gsde_matrices(log_std, 3, rng)) for _ in range(20_000)])
+    predicted = np.exp(gsde_log_std(features, log_std).numpy())
+    np.testing.assert_allclose(draws.std(axis=0), predicted, rtol=0.03)
+    np.testing.assert_allclose(draws.mean(axis=0), 0.0, atol=0.05 * predicted.max())
+
+
+def test_gsde_explores_linearly_in_the_features_with_matrices_held_between_draws(tmp_path):
+    hp = dict(n_envs=2, n_steps=8, use_sde=True, sde_sample_freq=4, log_std_init=-1.0)
+    agent = ActorCritic("MountainCarContinuous-v0", seed=0, normalize_observations=True, **hp)
+    assert agent.log_std.shape == (64, 1) and agent._features.in_numpy  # one row per feature of f(s)
+    agent.learn(2 * 2)
+    first = agent._exploration.copy()
+    agent.learn(2 * 4)  # rows 0-3 drawn with `first`, rows 4-5 with a new draw at row 4
+    second = agent._exploration
+    assert first.shape == (2, 64, 1) and not np.array_equal(first, second)
+    r = agent.rollout
+    features, mean = (x.numpy() for x in agent._actor_with_features(r.obs[:6].reshape(-1, 2)))
+    noise = (r.actions[:6].reshape(-1, 1) - mean).reshape(6, 2, 1)
+    features = features.reshape(6, 2, 64)
+    for t in range(6):
+        theta = first if t < 4 else second
+        np.testing.assert_allclose(noise[t], np.einsum("bi,bij->bj", features[t], theta), atol=1e-5)
+    agent.learn(2 * 4)  # an update: log_std trained, still the actor gives the greedy mean
+    obs = np.random.default_rng(1).uniform(-1, 1, (64, 2)).astype(np.float32)
+    agent.save(tmp_path / "sde")
+    actor = keras.saving.load_model(tmp_path / "sde" / "actor.keras", safe_mode=True)
+    np.testing.assert_allclose(np.clip(actor.predict(obs, verbose=0), -1, 1), agent.predict(obs), atol=1e-6)
+    sampled = agent.predict(obs, deterministic=False)
+    assert sampled.shape == (64, 1) and not np.array_equal(sampled, agent.predict(obs))
+    first, second = ActorCritic.load(tmp_path / "sde"), ActorCritic.load(tmp_path / "sde")
+    np.testing.assert_array_equal(first.log_std.numpy(), agent.log_std.numpy())
+    first.learn(40)
+    second.learn(40)
+    assert same_weights(first.actor, second.actor)
+    np.testing.assert_array_equal(first.log_std.numpy(), second.log_std.numpy())
+
+
+def test_gsde_needs_box_actions_and_a_sample_frequency_of_minus_one_or_more():
+    with pytest.raises(ValueError, match="use_sde needs a Box action space"):
+        ActorCritic("CartPole-v1", use_sde=True)
+    with pytest.raises(ValueError, match="sde_sample_freq"):
+        ActorCritic("Pendulum-v1", use_sde=True, sde_sample_freq=0)

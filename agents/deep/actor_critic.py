@@ -31,8 +31,11 @@ from agents.deep.policies import (
     categorical_log_prob,
     gaussian_entropy,
     gaussian_log_prob,
+    gsde_log_std,
+    gsde_noise,
     sample_categorical,
     sample_gaussian,
+    sample_gsde_matrices,
 )
 from agents.deep.returns import gae_advantages
 from agents.deep.rollout import Rollout, VectorRunner
@@ -87,9 +90,13 @@ class ActorCritic(Agent):
         c = self.config
         self.actor = self.build_actor()
         self.critic = self.build_critic()
-        self.log_std = None
+        self.log_std, self._exploration = None, None
+        if c.use_sde and self.discrete_actions:
+            raise ValueError(f"use_sde needs a Box action space, got {self.action_space}")
         if not self.discrete_actions:
             shape = self.action_space.shape
+            if c.use_sde:  # one row per feature of gSDE's f(s)
+                shape = (int(networks.with_last_features(self.actor).outputs[0].shape[-1]), *shape)
             self.log_std = keras.Variable(np.full(shape, c.log_std_init, np.float32), name="log_std")
         obs_dim = int(np.prod(self.observation_space.shape)) if self.observation_space.shape else 1
         self.obs_moments = RunningMoments(obs_dim)
@@ -115,6 +122,10 @@ class ActorCritic(Agent):
         self.actor_optimizer.build(self.actor_variables)
         self.critic_optimizer.build(self.critic.trainable_variables)
         self._policy = FastForward(self.actor, self.observation_space)
+        if c.use_sde:
+            self._actor_with_features = networks.with_last_features(self.actor)
+            features = keras.Model(self._actor_with_features.inputs[0], self._actor_with_features.outputs[0])
+            self._features = FastForward(features, self.observation_space)
         self._log_std = None if self.log_std is None else self.log_std.numpy()
         self._losses = {"actor_loss": np.nan, "critic_loss": np.nan, "entropy": np.nan}
         r = self.rollout
@@ -184,13 +195,17 @@ class ActorCritic(Agent):
             mean, variance = tf.nn.moments(advantages, axes=[0])
             advantages = (advantages - mean) / (tf.sqrt(variance) + 1e-8)
         with tf.GradientTape() as actor_tape:
-            out = self.actor(flat_obs, training=True)
-            if self.log_std is None:
+            if c.use_sde:  # the noise's scale follows f(s), held constant (SB3's learn_features=False)
+                features, out = self._actor_with_features(flat_obs, training=True)
+                log_std = gsde_log_std(tf.stop_gradient(features), self.log_std)
+            else:
+                out, log_std = self.actor(flat_obs, training=True), self.log_std
+            if log_std is None:
                 log_prob = categorical_log_prob(out, flat_actions)
                 entropy = tf.reduce_mean(categorical_entropy(out))
             else:
-                log_prob = gaussian_log_prob(out, self.log_std, flat_actions)
-                entropy = gaussian_entropy(self.log_std)
+                log_prob = gaussian_log_prob(out, log_std, flat_actions)
+                entropy = tf.reduce_mean(gaussian_entropy(log_std))
             actor_loss = -tf.reduce_mean(advantages * log_prob) - c.entropy_coef * entropy
         actor_grads = actor_tape.gradient(actor_loss, self.actor_variables)
         self.actor_optimizer.apply_gradients(zip(actor_grads, self.actor_variables, strict=True))
@@ -204,12 +219,18 @@ class ActorCritic(Agent):
             "log_std": tf.identity(self.log_std) if self.log_std is not None else tf.zeros(0),
         }
 
-    def _act_numpy(self, obs: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-        """Action indices (Discrete) or unclipped Gaussian samples (Box); greedy when rng is None."""
+    def _act_numpy(
+        self, obs: np.ndarray, rng: np.random.Generator | None, exploration: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Action indices (Discrete) or unclipped Gaussian samples (Box); greedy when rng is None. gSDE adds
+        theta^T f(s) with the given exploration matrices (training's), else fresh ones for every row."""
         out = self._policy(obs)
         if self.discrete_actions:
             return np.argmax(out, axis=-1) if rng is None else sample_categorical(out, rng)
-        return out if rng is None else sample_gaussian(out, self._log_std, rng)
+        if rng is None or not self.config.use_sde:
+            return out if rng is None else sample_gaussian(out, self._log_std, rng)
+        theta = sample_gsde_matrices(self._log_std, len(obs), rng) if exploration is None else exploration
+        return out + gsde_noise(self._features(obs), theta)
 
     def _env_actions(self, actions: np.ndarray) -> np.ndarray:
         space = self.action_space
@@ -225,12 +246,16 @@ class ActorCritic(Agent):
             if self.reward_normalizer is not None:
                 self.reward_normalizer.restart()
         obs = self.runner.obs
-        actions = self._act_numpy(obs, self.rng)
+        c = self.config
+        every = c.sde_sample_freq if c.sde_sample_freq > 0 else c.n_steps  # n_steps: at each rollout's start
+        if c.use_sde and self.rollout.t % every == 0:
+            self._exploration = sample_gsde_matrices(self._log_std, c.n_envs, self.rng)
+        actions = self._act_numpy(obs, self.rng, self._exploration)
         step = self.runner.step(self._env_actions(actions))
         if self.reward_normalizer is not None:  # what the update learns from; episode returns stay raw
             step.rewards = self.reward_normalizer(step.rewards, step.done)
-        self.rollout.add(obs, actions, step, self.config.reward_scale)
-        self.num_timesteps += self.config.n_envs
+        self.rollout.add(obs, actions, step, c.reward_scale)
+        self.num_timesteps += c.n_envs
         if self.rollout.full:
             self._learn_from_rollout()
         return step.finished
@@ -257,6 +282,8 @@ class ActorCritic(Agent):
             self._policy.refresh()
         else:
             self._policy.refresh([w.numpy() for w in result["actor_weights"]])
+        if self.config.use_sde:
+            self._features.refresh()
         r.t = 0
 
     def train_metrics(self) -> dict[str, float]:

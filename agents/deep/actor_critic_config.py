@@ -49,6 +49,13 @@ class ActorCriticConfig:
     """Rewards are multiplied by this for learning (episode returns are reported unscaled)."""
     log_std_init: float = 0.0
     """Initial log standard deviation of the Gaussian policy (Box actions)."""
+    use_sde: bool = False
+    """gSDE (Raffin et al. 2022, SB3's use_sde; Box actions): the noise is theta^T f(s), linear in the
+    features f(s) the actor's last layer maps to the mean, theta ~ N(0, exp(log_std)^2) per env, redrawn every
+    sde_sample_freq steps: exploration smooth in time and in the state. log_std then has one entry per
+    (feature, action dim), from log_std_init. The actor still gives the mean, and the greedy action."""
+    sde_sample_freq: int = -1
+    """With use_sde: steps of each env between two draws of the exploration matrices; -1: once per rollout."""
 
     def check(self) -> None:
         name = "ActorCriticConfig"
@@ -59,5 +66,7 @@ class ActorCriticConfig:
         cfg.non_negative(name, learning_rate_decay_steps=self.learning_rate_decay_steps)
         cfg.positive(name, n_envs=self.n_envs, n_steps=self.n_steps)
         cfg.non_negative(name, entropy_coef=self.entropy_coef, max_grad_norm=self.max_grad_norm)
+        if self.sde_sample_freq == 0 or self.sde_sample_freq < -1:
+            raise ValueError(f"{name}: sde_sample_freq must be -1 or > 0, got {self.sde_sample_freq}")
         cfg.layer_sizes(name, self.hidden)
         cfg.activation(name, self.activation)

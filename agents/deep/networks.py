@@ -68,6 +68,19 @@ def mlp(
     return x
 
 
+def with_last_features(model: keras.Model) -> keras.Model:
+    """The same layers as `model`, giving [the features its last layer maps to its output, its output].
+
+    gSDE draws its noise from the actor's last features; this model reads them in the same call that
+    gives the mean, sharing the actor's weights.
+    """
+    last = model.layers[-1]
+    if not isinstance(last.input, keras.KerasTensor) or len(last.input.shape) != 2:
+        raise ValueError(f"the {model.name}'s last layer must map one feature vector to its output")
+    inputs = model.inputs[0] if len(model.inputs) == 1 else model.inputs  # a list of one would warn on calls
+    return keras.Model(inputs, [last.input, model.outputs[0]], name=f"{model.name}_with_features")
+
+
 # ---- files and state ----------------------------------------------------------------------------------
 
 
