@@ -1,0 +1,54 @@
+"""Every preset is usable as shipped: its env exists, make_agent builds it, and it says what it gave.
+
+And a Box2D env asked for without Box2D installed is answered with the line that installs it.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import pytest
+
+from agents import make_agent, preset
+from agents.registry import AGENTS, preset_envs
+
+REPO = Path(__file__).resolve().parents[1]
+PRESETS = [(name, env) for name in AGENTS for env in preset_envs(name)]
+
+
+def test_the_suite_envs_have_presets():
+    """Issue 15's rows: presets for classic control and Box2D, not only CartPole and the maze."""
+    suite = ("Acrobot-v1", "LunarLander-v3", "MountainCar-v0")
+    assert {*suite, "Pendulum-v1", "MountainCarContinuous-v0"} <= set(preset_envs("actor-critic"))
+    assert set(suite) <= set(preset_envs("dqn"))
+
+
+@pytest.mark.parametrize(("name", "env_id"), PRESETS, ids=[f"{n}-{e}" for n, e in PRESETS])
+def test_every_preset_loads_for_its_env(name: str, env_id: str):
+    import envs  # noqa: F401 - registers RobotMaze-v0
+
+    assert env_id in gym.registry, f"{name}'s preset names an env gymnasium does not know: {env_id}"
+    entry = preset(name, env_id)
+    assert isinstance(entry.get("timesteps"), int) and entry["timesteps"] > 0
+    assert isinstance(entry.get("result"), str) and entry["result"].strip()
+    agent = make_agent(name, env_id, seed=0)
+    for key, value in entry["hyperparameters"].items():
+        assert agent.hyperparameters[key] == value, key
+
+
+def test_a_box2d_env_without_box2d_exits_2_with_the_install_line(tmp_path):
+    # Box2D's import made to fail, as on a machine without the extra: gymnasium raises DependencyNotInstalled.
+    prelude = (
+        "import sys, runpy; sys.modules['Box2D'] = None; "
+        f"sys.argv = ['train.py', '--env', 'LunarLander-v3', '--out', {str(tmp_path / 'run')!r}]; "
+        f"runpy.run_path({str(REPO / 'train.py')!r}, run_name='__main__')"
+    )
+    proc = subprocess.run([sys.executable, "-c", prelude], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Box2D" in lines[0] and 'pip install -e ".[box2d]"' in lines[0]
+    assert not (tmp_path / "run").exists()
