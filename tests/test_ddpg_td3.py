@@ -317,7 +317,9 @@ def test_mixed_bfloat16_hidden_layers_train_save_and_act_as_their_model(tmp_path
     agent.save(tmp_path / "bf16")
     obs = np.random.default_rng(8).uniform(-1, 1, (6, 3)).astype(np.float32)
     actor = keras.saving.load_model(tmp_path / "bf16" / "actor.keras", safe_mode=True)
-    np.testing.assert_array_equal(actor(obs).numpy(), agent.predict(obs))
+    # bfloat16 keeps 8 bits of mantissa and Keras' eager call fuses its products otherwise than the traced
+    # graph that acts: equal to bfloat16's precision, not bit for bit (float32 models are, tested above)
+    np.testing.assert_allclose(actor(obs).numpy(), agent.predict(obs), rtol=1e-2, atol=1e-2)
     assert_same_agent(agent, DDPG.load(tmp_path / "bf16", env=Reach()))
 
 
