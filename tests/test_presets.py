@@ -39,6 +39,7 @@ def test_every_preset_loads_for_its_env(name: str, env_id: str):
         assert agent.hyperparameters[key] == value, key
 
 
+@pytest.mark.slow  # starts a process
 def test_a_box2d_env_without_box2d_exits_2_with_the_install_line(tmp_path):
     # Box2D's import made to fail, as on a machine without the extra: gymnasium raises DependencyNotInstalled.
     prelude = (
