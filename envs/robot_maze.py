@@ -6,7 +6,6 @@ import bisect
 import itertools
 import numbers
 import sys
-from collections import deque
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -14,25 +13,23 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import colorize
 
-UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
-MOVES = ((-1, 0), (0, 1), (1, 0), (0, -1))  # (d_row, d_col) per action
-ACTION_NAMES = ("Up", "Right", "Down", "Left")
-CELL_CHARS = "SGMP.#"
-MAX_POWERS = 10
-REWARD_GOAL, REWARD_MINE, REWARD_POWER, REWARD_STEP = 100.0, -100.0, 1.0, -1.0
-
-# The shortest route (12 steps, return 89) runs down column 0 and along the bottom row beside the
-# mines. The optimum at slip=0 (14 steps, return 93) takes the top row and the right-hand column,
-# collecting all three powers for two extra steps; it is also the route with no mine next to it.
-DEFAULT_MAP = [
-    "S..P...",
-    ".#####.",
-    ".#...P.",
-    ".M.M#.#",
-    "...#..P",
-    ".M.M.#.",
-    "......G",
-]
+from envs.maps import (  # noqa: F401 - re-exported: the map's alphabet and rules belong to the env's API
+    ACTION_NAMES,
+    CELL_CHARS,
+    DEFAULT_MAP,
+    DOWN,
+    LEFT,
+    MAX_POWERS,
+    MOVES,
+    REWARD_GOAL,
+    REWARD_MINE,
+    REWARD_POWER,
+    REWARD_STEP,
+    RIGHT,
+    UP,
+    validate_map,
+)
+from envs.maze_generator import random_map as generate_map
 
 CELL_SIZE = 32  # pixels per cell in rgb_array frames
 COLOURS = {  # tile colours for rgb_array
@@ -45,54 +42,6 @@ COLOURS = {  # tile colours for rgb_array
 }
 ROBOT_COLOUR = (30, 60, 200)
 GRID_COLOUR = (150, 150, 160)
-
-
-def validate_map(desc: Any) -> list[str]:
-    """Return `desc` as a list of str, or raise ValueError naming what is wrong with it."""
-    if isinstance(desc, (str, bytes)) or not isinstance(desc, (list, tuple)):
-        raise ValueError(f"map must be a list of strings, got {type(desc).__name__}")
-    if not all(isinstance(row, str) for row in desc):
-        raise ValueError("map must be a list of strings: every row must be a str")
-    rows = list(desc)
-    if not rows or not rows[0]:
-        raise ValueError("map is empty: it needs at least one row and one column")
-    for r, row in enumerate(rows):
-        for c, ch in enumerate(row):
-            if ch not in CELL_CHARS:
-                raise ValueError(
-                    f"unknown character {ch!r} in map at row {r}, col {c} (allowed: S G M P . #)"
-                )
-    for r, row in enumerate(rows):
-        if len(row) != len(rows[0]):
-            raise ValueError(
-                f"ragged map: row {r} has length {len(row)} but row 0 has {len(rows[0])}; "
-                "all rows must have equal length"
-            )
-    cells = "".join(rows)
-    n_start = cells.count("S")
-    if n_start != 1:
-        what = "no start cell 'S'" if n_start == 0 else f"several start cells 'S' ({n_start})"
-        raise ValueError(f"map has {what}; it needs exactly one start")
-    if "G" not in cells:
-        raise ValueError("map has no goal cell 'G'; it needs at least one goal")
-    nrow, ncol = len(rows), len(rows[0])
-    start = divmod(cells.index("S"), ncol)
-    seen, todo = {start}, deque([start])
-    while todo:  # BFS over cells the robot can stand on without dying
-        r, c = todo.popleft()
-        if rows[r][c] == "G":
-            break
-        for dr, dc in MOVES:
-            nr, nc = r + dr, c + dc
-            if 0 <= nr < nrow and 0 <= nc < ncol and (nr, nc) not in seen and rows[nr][nc] not in "#M":
-                seen.add((nr, nc))
-                todo.append((nr, nc))
-    else:
-        raise ValueError("no goal 'G' is reachable from the start 'S' without stepping on a mine 'M'")
-    n_powers = cells.count("P")
-    if n_powers > MAX_POWERS:
-        raise ValueError(f"map has {n_powers} power cells 'P'; at most {MAX_POWERS} powers are allowed")
-    return rows
 
 
 class RobotMazeEnv(gym.Env):
@@ -136,8 +85,13 @@ class RobotMazeEnv(gym.Env):
     ## Arguments
     ```python
     gym.make("RobotMaze-v0", desc=None, slip=0.0, render_mode=None)
+    gym.make("RobotMaze-v0", random_map=8, map_seed=1003)   # a generated map (any n_mines, n_powers)
     ```
     * `desc`: the map (list or tuple of str); `None` is `DEFAULT_MAP`. A bad map raises ValueError.
+    * `random_map`: instead of `desc`, the size of a map drawn by `envs.random_map`: an int n (n x n)
+      or [rows, cols]; with `map_seed` (default 0), `n_mines` and `n_powers` (default None: drawn
+      from the seed) passed on to it. Plain JSON values, so train.py's `--set env.random_map=8
+      --set env.map_seed=1003` and a save's env kwargs remake the same map.
     * `slip`: with this probability the move goes in one of the two perpendicular directions
       instead (half each). Outcomes are listed in FrozenLake's order (a-1, a, a+1) mod 4.
     * `render_mode`: `None`, `"ansi"` (text, robot shown as `R`) or `"rgb_array"` (numpy image).
@@ -155,8 +109,20 @@ class RobotMazeEnv(gym.Env):
         desc: list[str] | tuple[str, ...] | None = None,
         slip: float = 0.0,
         render_mode: str | None = None,
+        random_map: int | list[int] | tuple[int, int] | None = None,
+        map_seed: int = 0,
+        n_mines: int | None = None,
+        n_powers: int | None = None,
     ) -> None:
         # Validate everything before setting attributes, so a failure never leaves a half-built env.
+        if random_map is not None:
+            if desc is not None:
+                raise ValueError("give either desc (a map) or random_map (a size to generate), not both")
+            desc = generate_map(random_map, map_seed, n_mines=n_mines, n_powers=n_powers)
+        elif n_mines is not None or n_powers is not None or map_seed != 0:
+            raise ValueError(
+                "map_seed, n_mines and n_powers need random_map (the size of the map to generate)"
+            )
         rows = validate_map(DEFAULT_MAP if desc is None else desc)
         if isinstance(slip, bool) or not isinstance(slip, numbers.Real) or not 0.0 <= slip <= 1.0:
             raise ValueError(f"slip must be a probability in [0, 1], got {slip!r}")
