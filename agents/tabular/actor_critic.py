@@ -17,18 +17,24 @@ import numpy as np
 
 from agents import config as cfg
 from agents.base import Agent
-from agents.tabular.common import Tables
+from agents.tabular.common import Tables, visit_step_size
 
 
 @dataclass
 class TabularActorCriticConfig:
     actor_learning_rate: float = 0.1
-    """Step size beta of the preference update."""
+    """Step size beta of the preference update (at a state's first visit, when the decay is > 0)."""
     critic_learning_rate: float = 0.1
-    """Step size alpha of the value update."""
+    """Step size alpha of the value update (at a state's first visit, when the decay is > 0)."""
+    actor_learning_rate_decay: float = 0.0
+    """omega_actor: at the n-th visit of s the actor steps actor_learning_rate / n**omega_actor."""
+    critic_learning_rate_decay: float = 0.0
+    """omega_critic: at the n-th visit of s the critic steps critic_learning_rate / n**omega_critic."""
     gamma: float = 0.99
     """Discount factor."""
-    credit: Literal["plain", "inverse"] = "plain"
+    initial_value: float = 0.0
+    """V(s) before its first update."""
+    credit: Literal["plain", "inverse", "log-pi"] = "plain"
     """"plain": p += beta delta; "inverse": p += beta delta (1 - pi(s,a)), smaller steps when likely."""
     trace_decay: float = 0.0
     """lambda of the eligibility traces of actor and critic; 0 is the one-step method."""
@@ -37,7 +43,13 @@ class TabularActorCriticConfig:
         name = "TabularActorCriticConfig"
         cfg.positive(name, actor_learning_rate=self.actor_learning_rate)
         cfg.positive(name, critic_learning_rate=self.critic_learning_rate)
-        cfg.in_unit_interval(name, gamma=self.gamma, trace_decay=self.trace_decay)
+        cfg.in_unit_interval(
+            name,
+            gamma=self.gamma,
+            trace_decay=self.trace_decay,
+            actor_learning_rate_decay=self.actor_learning_rate_decay,
+            critic_learning_rate_decay=self.critic_learning_rate_decay,
+        )
 
 
 def softmax(preferences: np.ndarray) -> np.ndarray:
@@ -55,11 +67,14 @@ class TabularActorCritic(Tables, Agent):
     """Separate actor (preferences) and critic (values), both driven by the critic's TD error."""
 
     Config = TabularActorCriticConfig
-    tables = ("preferences", "values")
+    tables = ("preferences", "values", "visits")
+    optional_tables = ("visits",)  # saves before visit counts ran with constant step sizes
 
     def _setup(self) -> None:
         self.preferences = np.zeros((self.n_states, self.n_actions))
-        self.values = np.zeros(self.n_states)
+        self.values = np.full(self.n_states, self.config.initial_value)
+        self.visits = np.zeros(self.n_states, np.int64)
+        """Updates made in each state so far: the n of its step sizes."""
         self._obs: int | None = None
         if self.config.trace_decay > 0:
             self._actor_trace = np.zeros_like(self.preferences)
@@ -83,17 +98,27 @@ class TabularActorCritic(Tables, Agent):
         s2 = int(obs) - self.observation_space.start
         delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
         credit = 1.0 if c.credit == "plain" else 1.0 - pi[a]
+        self.visits[s] += 1
+        n = self.visits[s]
+        alpha = visit_step_size(c.critic_learning_rate, n, c.critic_learning_rate_decay)
+        beta = visit_step_size(c.actor_learning_rate, n, c.actor_learning_rate_decay)
         if c.trace_decay > 0:
             decay = c.gamma * c.trace_decay
             self._critic_trace *= decay
-            self._critic_trace[s] += 1.0
+            self._critic_trace[s] += alpha
             self._actor_trace *= decay
-            self._actor_trace[s, a] += credit
-            self.values += c.critic_learning_rate * delta * self._critic_trace
-            self.preferences += c.actor_learning_rate * delta * self._actor_trace
+            if c.credit == "log-pi":
+                self._actor_trace[s] -= beta * pi
+            self._actor_trace[s, a] += beta * (1.0 if c.credit == "log-pi" else credit)
+            self.values += delta * self._critic_trace
+            self.preferences += delta * self._actor_trace
         else:
-            self.values[s] += c.critic_learning_rate * delta
-            self.preferences[s, a] += c.actor_learning_rate * delta * credit
+            self.values[s] += alpha * delta
+            if c.credit == "log-pi":
+                self.preferences[s] -= beta * delta * pi
+                self.preferences[s, a] += beta * delta
+            else:
+                self.preferences[s, a] += beta * delta * credit
         self._obs = s2
         if terminated or truncated:
             self._obs = None

@@ -20,6 +20,8 @@ class Tables:
 
     tables: ClassVar[tuple[str, ...]] = ()
     """Attribute names of the arrays saved in tables.npz."""
+    optional_tables: ClassVar[tuple[str, ...]] = ()
+    """Those of `tables` a save of an older version may lack; `_setup`'s arrays stand in for them."""
     observation_space: gym.spaces.Discrete
     action_space: gym.spaces.Discrete
 
@@ -42,15 +44,27 @@ class Tables:
 
     @classmethod
     def _read_state(cls, folder: Path) -> dict[str, Any]:
-        return saving.load_npz(folder / "tables.npz", cls.tables)
+        required = tuple(name for name in cls.tables if name not in cls.optional_tables)
+        return saving.load_npz(folder / "tables.npz", required)
 
     def _set_state(self, state: dict[str, Any]) -> None:
         """Install saved tables, refusing any whose shape does not fit this env's spaces."""
-        for name in self.tables:
+        present = [name for name in self.tables if name in state]
+        for name in present:
             current = getattr(self, name)
             if state[name].shape != current.shape:
                 raise ValueError(
                     f"tables.npz: {name} has shape {state[name].shape}, expected {current.shape}"
                 )
-        for name in self.tables:
+        for name in present:
             setattr(self, name, state[name].astype(getattr(self, name).dtype))
+
+
+def visit_step_size(base: float, visits: float, decay: float, scale: float = 1.0) -> float:
+    """`base / visits**decay`: the step size of an entry's `visits`-th update (visits >= 1).
+
+    decay 0 is the constant step size; decay in (0.5, 1] meets Robbins-Monro (sum alpha = inf, sum
+    alpha^2 < inf) per entry, so stochastic targets (slip, an exploring policy) are averaged to their
+    mean instead of chased forever, while an entry seen once still takes a full `base` step.
+    """
+    return base if decay == 0.0 else base / (1.0 + (visits - 1) / scale) ** decay

@@ -15,27 +15,42 @@ import numpy as np
 
 from agents import config as cfg
 from agents.base import Agent, linear_schedule
-from agents.tabular.common import Tables
+from agents.tabular.common import Tables, visit_step_size
 
 
 @dataclass
 class TDConfig:
     learning_rate: float = 0.1
-    """Step size alpha of the TD update."""
+    """Step size alpha of the TD update (of an entry's first update, when learning_rate_decay > 0)."""
+    learning_rate_decay: float = 0.0
+    """omega: the n-th update of Q(s,a) steps learning_rate / n**omega; 0 keeps alpha constant."""
+    learning_rate_min: float = 0.0
+    """floor (EXPERIMENT)."""
+    learning_rate_scale: float = 1.0
+    """c: the n-th update steps learning_rate / (1 + (n - 1) / c)**omega (EXPERIMENT)."""
     gamma: float = 0.99
     """Discount factor."""
+    initial_value: float = 0.0
+    """Q(s,a) before its first update; above every return it is optimism: the greedy tries the untried."""
     epsilon_start: float = 1.0
     """Exploration rate at step 0."""
     epsilon_end: float = 0.05
     """Exploration rate once the decay is over."""
     epsilon_decay_steps: int = 10_000
-    """Env steps of the linear decay; 0 keeps epsilon_start throughout."""
+    """Env steps of the linear decay; 0 keeps epsilon_start throughout (unless epsilon_decay_per_state)."""
+    epsilon_decay_per_state: float = 0.0
+    """The decay lasts max(epsilon_decay_steps, this x n_states) steps: longer in bigger state spaces."""
 
     def check(self) -> None:
         cfg.positive("TDConfig", learning_rate=self.learning_rate)
         cfg.in_unit_interval(
-            "TDConfig", gamma=self.gamma, epsilon_start=self.epsilon_start, epsilon_end=self.epsilon_end
+            "TDConfig",
+            gamma=self.gamma,
+            epsilon_start=self.epsilon_start,
+            epsilon_end=self.epsilon_end,
+            learning_rate_decay=self.learning_rate_decay,
         )
+        cfg.non_negative("TDConfig", epsilon_decay_per_state=self.epsilon_decay_per_state)
         if self.epsilon_decay_steps < 0:
             raise ValueError(f"epsilon_decay_steps must be >= 0, got {self.epsilon_decay_steps}")
 
@@ -44,19 +59,25 @@ class TDControl(Tables, Agent):
     """Epsilon-greedy TD control over a Q-table; subclasses choose the bootstrap target."""
 
     Config = TDConfig
-    tables = ("q_table",)
+    tables = ("q_table", "visits")
+    optional_tables = ("visits",)  # saves before visit counts ran with a constant step size
     on_policy = False
     """True when the next action must be chosen before the update (SARSA)."""
 
     def _setup(self) -> None:
-        self.q_table = np.zeros((self.n_states, self.n_actions))
+        self.q_table = np.full((self.n_states, self.n_actions), self.config.initial_value)
+        self.visits = np.zeros((self.n_states, self.n_actions), np.int64)
+        """Updates of each Q(s,a) so far: the n of its step size."""
         self._obs: int | None = None
         self._next_action: int | None = None
+        c = self.config
+        self.epsilon_decay = max(c.epsilon_decay_steps, round(c.epsilon_decay_per_state * self.n_states))
+        """The length of the linear epsilon decay in env steps, for this state space."""
 
     @property
     def epsilon(self) -> float:
         c = self.config
-        return linear_schedule(c.epsilon_start, c.epsilon_end, c.epsilon_decay_steps, self.num_timesteps)
+        return linear_schedule(c.epsilon_start, c.epsilon_end, self.epsilon_decay, self.num_timesteps)
 
     def _greedy(self, row: list[float], rng: np.random.Generator) -> int:
         """Argmax with ties broken at random: a zero-initialised table must not favour action 0."""
@@ -84,7 +105,11 @@ class TDControl(Tables, Agent):
         c = self.config
         target = reward if terminated else reward + c.gamma * self._bootstrap(s2, a2)
         row = self.q_table[s]  # a view: one numpy index instead of three on this hot path
-        row[a] += c.learning_rate * (target - row[a])
+        self.visits[s, a] += 1
+        n = self.visits[s, a]
+        alpha = visit_step_size(c.learning_rate, n, c.learning_rate_decay, c.learning_rate_scale)
+        alpha = max(c.learning_rate_min, alpha)
+        row[a] += alpha * (target - row[a])
         self._obs, self._next_action = s2, a2
         if terminated or truncated:
             self._obs = None
