@@ -36,7 +36,6 @@ CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "expected-sarsa": ("expected-sarsa", {}),
     "ac-plain": ("tabular-actor-critic", {"credit": "plain"}),
     "ac-inverse": ("tabular-actor-critic", {"credit": "inverse"}),
-    "ac-log-pi": ("tabular-actor-critic", {"credit": "log-pi"}),
 }
 GAMMA = 0.99
 TOLERANCE = 1e-6
@@ -63,6 +62,22 @@ def map_seeds(kind: str, n_maps: int, first: int | None) -> list[int]:
     if kind == "report" and seeds[0] < REPORT_START:
         raise SystemExit(f"--maps report reads seeds {REPORT_START} and up only; asked {start}-{seeds[-1]}")
     return seeds
+
+
+def greedy_end(base: Any, greedy: Any) -> str:
+    """Where the greedy policy's most likely path from the start ends: "goal", "mine" or "loop" (never ends).
+
+    Tells a greedy value of -100 apart: a mine next to the start and a loop of -1 steps (-1 / (1 - gamma))
+    are worth the same.
+    """
+    s, seen = base.start_state, set()
+    while s not in seen:
+        seen.add(s)
+        _, s2, reward, terminated = max(base.P[s][int(greedy[s])], key=lambda outcome: outcome[0])
+        if terminated:
+            return "goal" if reward > 0 else "mine"
+        s = s2
+    return "loop"
 
 
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
@@ -94,6 +109,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         "v_star": v_star,
         "v_greedy": v,
         "gap": gap,
+        "end": greedy_end(base, greedy),
         "optimal": gap < TOLERANCE,
         "within_1pct": gap <= 0.01 * abs(v_star) + TOLERANCE,
         "seconds": seconds,
@@ -183,7 +199,7 @@ def main(argv: list[str] | None = None) -> None:
         bad = [r for r in mine if not (r["optimal"] if args.slip == 0 else r["within_1pct"])]
         for r in bad:
             print(f"    map {r['map_seed']} {r['size'][0]}x{r['size'][1]} P{r['n_powers']} "
-                  f"states {r['n_states']}: V* {r['v_star']:.3f}, greedy {r['v_greedy']:.3f}")
+                  f"states {r['n_states']}: V* {r['v_star']:.3f}, greedy {r['v_greedy']:.3f} ({r['end']})")
 
 
 if __name__ == "__main__":

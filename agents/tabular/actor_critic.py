@@ -4,7 +4,8 @@ The actor is a Gibbs softmax over preferences p(s, a); the critic is a state-val
 every action the critic computes the TD error delta = r + gamma V(s') - V(s) (V(s') = 0 on
 termination), and that one scalar drives both:
     V(s)    += critic_learning_rate * delta
-    p(s, a) += actor_learning_rate  * delta * c,   c = 1 ("plain") or 1 - pi(s, a) ("inverse").
+    p(s, a) += actor_learning_rate  * delta * c,   c = 1 ("plain") or 1 - pi(s, a) ("inverse"),
+the inverse factor applied to reinforcement only (delta > 0; see `inverse_credit` for why).
 With trace_decay = lambda > 0 both updates are spread over eligibility traces instead.
 """
 
@@ -34,8 +35,8 @@ class TabularActorCriticConfig:
     """Discount factor."""
     initial_value: float = 0.0
     """V(s) before its first update."""
-    credit: Literal["plain", "inverse", "log-pi"] = "plain"
-    """"plain": p += beta delta; "inverse": p += beta delta (1 - pi(s,a)), smaller steps when likely."""
+    credit: Literal["plain", "inverse"] = "plain"
+    """"plain": p += beta delta; "inverse": p += beta delta (1 - pi(s,a)) if delta > 0 (`inverse_credit`)."""
     trace_decay: float = 0.0
     """lambda of the eligibility traces of actor and critic; 0 is the one-step method."""
 
@@ -61,6 +62,19 @@ def softmax(preferences: np.ndarray) -> np.ndarray:
 def draw(probs: np.ndarray, u: float) -> int:
     """The action whose cumulative probability first exceeds the uniform draw u (inverse CDF)."""
     return min(int(np.searchsorted(np.cumsum(probs), u, side="right")), len(probs) - 1)
+
+
+def inverse_credit(prob: float, delta: float) -> float:
+    """The "inverse" factor of the taken action's step: 1 - pi(s,a) to reinforce it, 1 to punish it.
+
+    Why not 1 - pi on both signs (the first version): one large TD error (tens, on this reward scale, times
+    beta) can make an action all but certain in one step, and then 1 - pi ~ 0 scales every later negative
+    delta away too. A policy that had settled into a loop of -1 steps (greedy return -100 at the time limit,
+    -96/-98 after collecting powers: not mines) could then never unlearn it; its critic sinks to the loop's
+    own value -1 / (1 - gamma) = -100, where delta is 0 and the loop is a fixed point. The damping is meant
+    to stop an already likely action from being reinforced without bound, not to shield it from punishment.
+    """
+    return 1.0 - prob if delta > 0 else 1.0
 
 
 class TabularActorCritic(Tables, Agent):
@@ -97,7 +111,7 @@ class TabularActorCritic(Tables, Agent):
         obs, reward, terminated, truncated = self._step_env(a + self.action_space.start)
         s2 = int(obs) - self.observation_space.start
         delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
-        credit = 1.0 if c.credit == "plain" else 1.0 - pi[a]
+        credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a], delta)
         self.visits[s] += 1
         n = self.visits[s]
         alpha = visit_step_size(c.critic_learning_rate, n, c.critic_learning_rate_decay)
@@ -107,18 +121,12 @@ class TabularActorCritic(Tables, Agent):
             self._critic_trace *= decay
             self._critic_trace[s] += alpha
             self._actor_trace *= decay
-            if c.credit == "log-pi":
-                self._actor_trace[s] -= beta * pi
-            self._actor_trace[s, a] += beta * (1.0 if c.credit == "log-pi" else credit)
+            self._actor_trace[s, a] += beta * credit
             self.values += delta * self._critic_trace
             self.preferences += delta * self._actor_trace
         else:
             self.values[s] += alpha * delta
-            if c.credit == "log-pi":
-                self.preferences[s] -= beta * delta * pi
-                self.preferences[s, a] += beta * delta
-            else:
-                self.preferences[s, a] += beta * delta * credit
+            self.preferences[s, a] += beta * delta * credit
         self._obs = s2
         if terminated or truncated:
             self._obs = None

@@ -60,11 +60,11 @@ class Tables:
             setattr(self, name, state[name].astype(getattr(self, name).dtype))
 
 
-def visit_step_size(base: float, visits: float, decay: float, scale: float = 1.0) -> float:
+def visit_step_size(base: float, visits: float, decay: float) -> float:
     """`base / visits**decay`: the step size of an entry's `visits`-th update (visits >= 1).
 
     decay 0 is the constant step size; decay in (0.5, 1] meets Robbins-Monro (sum alpha = inf, sum
     alpha^2 < inf) per entry, so stochastic targets (slip, an exploring policy) are averaged to their
     mean instead of chased forever, while an entry seen once still takes a full `base` step.
     """
-    return base if decay == 0.0 else base / (1.0 + (visits - 1) / scale) ** decay
+    return base if decay == 0.0 else base / visits**decay

@@ -24,10 +24,6 @@ class TDConfig:
     """Step size alpha of the TD update (of an entry's first update, when learning_rate_decay > 0)."""
     learning_rate_decay: float = 0.0
     """omega: the n-th update of Q(s,a) steps learning_rate / n**omega; 0 keeps alpha constant."""
-    learning_rate_min: float = 0.0
-    """floor (EXPERIMENT)."""
-    learning_rate_scale: float = 1.0
-    """c: the n-th update steps learning_rate / (1 + (n - 1) / c)**omega (EXPERIMENT)."""
     gamma: float = 0.99
     """Discount factor."""
     initial_value: float = 0.0
@@ -106,9 +102,7 @@ class TDControl(Tables, Agent):
         target = reward if terminated else reward + c.gamma * self._bootstrap(s2, a2)
         row = self.q_table[s]  # a view: one numpy index instead of three on this hot path
         self.visits[s, a] += 1
-        n = self.visits[s, a]
-        alpha = visit_step_size(c.learning_rate, n, c.learning_rate_decay, c.learning_rate_scale)
-        alpha = max(c.learning_rate_min, alpha)
+        alpha = visit_step_size(c.learning_rate, self.visits[s, a], c.learning_rate_decay)
         row[a] += alpha * (target - row[a])
         self._obs, self._next_action = s2, a2
         if terminated or truncated:
