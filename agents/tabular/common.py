@@ -60,11 +60,15 @@ class Tables:
             setattr(self, name, state[name].astype(getattr(self, name).dtype))
 
 
-def visit_step_size(base: float, visits: float, decay: float) -> float:
-    """`base / visits**decay`: the step size of an entry's `visits`-th update (visits >= 1).
+def visit_step_size(base: float, visits: float, decay: float, start: int = 0) -> float:
+    """An entry's `visits`-th step size (visits >= 1): `base`, then `base * (start / visits)**decay`.
 
     decay 0 is the constant step size; decay in (0.5, 1] meets Robbins-Monro (sum alpha = inf, sum
-    alpha^2 < inf) per entry, so stochastic targets (slip, an exploring policy) are averaged to their
-    mean instead of chased forever, while an entry seen once still takes a full `base` step.
+    alpha^2 < inf) per entry, so stochastic targets (slip) are averaged to their mean instead of chased
+    forever. The first `start` updates keep the full `base`: at gamma 0.99 an early bootstrapped error
+    (the optimistic initial value) only shrinks like exp(-(1 - gamma) * sum alpha), so decaying from the
+    first visit on would leave it in the table for the whole budget.
     """
-    return base if decay == 0.0 else base / visits**decay
+    if decay == 0.0 or visits <= start:
+        return base
+    return base * (max(start, 1) / visits) ** decay

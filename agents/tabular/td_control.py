@@ -24,6 +24,8 @@ class TDConfig:
     """Step size alpha of the TD update (of an entry's first update, when learning_rate_decay > 0)."""
     learning_rate_decay: float = 0.0
     """omega: the n-th update of Q(s,a) steps learning_rate / n**omega; 0 keeps alpha constant."""
+    learning_rate_decay_start: int = 0
+    """Updates of an entry at the full learning_rate before the decay begins (see `visit_step_size`)."""
     gamma: float = 0.99
     """Discount factor."""
     initial_value: float = 0.0
@@ -47,6 +49,8 @@ class TDConfig:
             learning_rate_decay=self.learning_rate_decay,
         )
         cfg.non_negative("TDConfig", epsilon_decay_per_state=self.epsilon_decay_per_state)
+        if self.learning_rate_decay_start < 0:
+            raise ValueError(f"learning_rate_decay_start must be >= 0, got {self.learning_rate_decay_start}")
         if self.epsilon_decay_steps < 0:
             raise ValueError(f"epsilon_decay_steps must be >= 0, got {self.epsilon_decay_steps}")
 
@@ -102,7 +106,8 @@ class TDControl(Tables, Agent):
         target = reward if terminated else reward + c.gamma * self._bootstrap(s2, a2)
         row = self.q_table[s]  # a view: one numpy index instead of three on this hot path
         self.visits[s, a] += 1
-        alpha = visit_step_size(c.learning_rate, self.visits[s, a], c.learning_rate_decay)
+        alpha = visit_step_size(c.learning_rate, self.visits[s, a], c.learning_rate_decay,
+                                c.learning_rate_decay_start)
         row[a] += alpha * (target - row[a])
         self._obs, self._next_action = s2, a2
         if terminated or truncated:
