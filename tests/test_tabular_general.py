@@ -1,0 +1,129 @@
+"""The tabular presets are optimal beyond the default map, and the fields they rely on are checked.
+
+The maps are report maps of bench/tabular_study.py's family (seeds >= 1000, never tuned on): the first four
+of seeds 1000-1039 with at most 48 states, so that each run takes well under a second.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs
+from agents import QLearning, Sarsa, TabularActorCritic, make_agent
+from agents.tabular.actor_critic import inverse_credit
+from agents.tabular.common import visit_step_size
+
+REPORT_MAPS = [(1000, [7, 5]), (1008, [6, 4]), (1013, [8, 6]), (1021, [8, 4])]
+"""(map seed, size) as bench/tabular_study.py's `family` draws them; 1008 has a power cell."""
+CONFIGS = [
+    ("q-learning", {}),
+    ("sarsa", {}),
+    ("expected-sarsa", {}),
+    ("tabular-actor-critic", {"credit": "plain"}),
+    ("tabular-actor-critic", {"credit": "inverse"}),
+]
+AC_MISSES = {1013}
+"""Report maps where the actor-critic preset misses the exact optimum (8x6, greedy 75.50 vs V* 79.07, both
+credits): a known shortfall stated in the issue-13 note, kept visible here rather than tuned away."""
+
+
+CASES = [
+    pytest.param(
+        name, overrides, seed, size,
+        marks=[pytest.mark.xfail(strict=True, reason="AC_MISSES")]
+        if name == "tabular-actor-critic" and seed in AC_MISSES else [],
+    )
+    for name, overrides in CONFIGS
+    for seed, size in REPORT_MAPS
+]
+
+
+@pytest.mark.parametrize(("name", "overrides", "map_seed", "size"), CASES)
+def test_preset_reaches_the_exact_optimum_of_report_maps(
+    name: str, overrides: dict, map_seed: int, size: list[int]
+) -> None:
+    env = gym.make("RobotMaze-v0", random_map=size, map_seed=map_seed)
+    base = env.unwrapped
+    n_states = int(base.observation_space.n)
+    v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
+    agent = make_agent(name, env, seed=map_seed, **overrides)
+    agent.learn(max(50_000, 200 * n_states))
+    greedy = np.asarray(agent.predict(np.arange(n_states), deterministic=True))
+    v_greedy = envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state]
+    assert v_greedy == pytest.approx(v_star, abs=1e-6)
+
+
+def test_visit_step_size_decays_per_visit_from_the_base() -> None:
+    assert visit_step_size(0.5, 1, 0.0) == visit_step_size(0.5, 9, 0.0) == 0.5
+    assert visit_step_size(0.5, 1, 0.8) == 0.5  # an entry seen once still takes a full step
+    assert visit_step_size(0.5, 4, 1.0) == pytest.approx(0.5 / 4)
+    assert visit_step_size(0.5, 4, 0.5) == pytest.approx(0.5 / 2)
+    assert visit_step_size(0.5, 50, 0.8, start=50) == 0.5  # full steps until the decay starts
+    assert visit_step_size(0.5, 100, 1.0, start=50) == pytest.approx(0.25)
+
+
+def test_learning_rate_decay_drives_the_q_update() -> None:
+    """On "SG" right ends every episode with 100; the n-th update of Q(S, right) steps 0.5 / n."""
+    agent = QLearning(gym.make("RobotMaze-v0", desc=["SG"]), seed=0, learning_rate=0.5,
+                      learning_rate_decay=1.0, epsilon_start=0.0, epsilon_end=0.0)
+    agent.q_table[0] = [-1.0, 0.0, -1.0, -1.0]
+    agent.learn(3)
+    q = 0.0
+    for n in (1, 2, 3):
+        q += 0.5 / n * (100.0 - q)
+    assert agent.visits[0, 1] == 3 and agent.q_table[0, 1] == pytest.approx(q)
+
+
+def test_initial_value_fills_the_tables() -> None:
+    maze = gym.make("RobotMaze-v0")
+    assert np.all(Sarsa(maze, initial_value=100.0).q_table == 100.0)
+    assert np.all(TabularActorCritic(maze, initial_value=50.0).values == 50.0)
+
+
+def test_epsilon_decay_per_state_scales_with_the_state_count() -> None:
+    small = gym.make("RobotMaze-v0", random_map=[4, 4], map_seed=3)
+    big = gym.make("RobotMaze-v0", random_map=[10, 10], map_seed=3)
+    a = QLearning(small, epsilon_decay_steps=1000, epsilon_decay_per_state=100.0)
+    b = QLearning(big, epsilon_decay_steps=1000, epsilon_decay_per_state=100.0)
+    assert a.epsilon_decay == max(1000, 100 * a.n_states)
+    assert b.epsilon_decay == 100 * b.n_states > a.epsilon_decay
+
+
+@pytest.mark.parametrize(
+    ("cls", "field", "value"),
+    [
+        (QLearning, "learning_rate_decay", 1.5),
+        (QLearning, "learning_rate_decay", -0.1),
+        (QLearning, "epsilon_decay_per_state", -1.0),
+        (QLearning, "learning_rate_decay_start", -1),
+        (TabularActorCritic, "actor_learning_rate_decay", 2.0),
+        (TabularActorCritic, "critic_learning_rate_decay", -0.5),
+    ],
+)
+def test_new_fields_are_validated_by_name(cls: type, field: str, value: float) -> None:
+    with pytest.raises(ValueError, match=field):
+        cls(gym.make("RobotMaze-v0"), **{field: value})
+
+
+def test_inverse_credit_damps_reinforcement_but_not_punishment() -> None:
+    """A near-certain action must stay unlearnable-by-nothing: a negative delta moves it at full credit."""
+    assert inverse_credit(0.999, 5.0) == pytest.approx(0.001)
+    assert inverse_credit(0.999, -5.0) == 1.0
+    agent = TabularActorCritic(gym.make("RobotMaze-v0", desc=["SG"]), seed=0, actor_learning_rate=0.5,
+                               critic_learning_rate=0.5, credit="inverse", initial_value=150.0)
+    agent.preferences[0] = [-30.0, 30.0, -30.0, -30.0]
+    agent.learn(1)  # delta = 100 - 150 = -50: right is lowered by 0.5 * 50 although pi(right) ~ 1
+    assert agent.preferences[0, 1] == pytest.approx(30.0 - 25.0)
+
+
+def test_saves_without_visit_counts_still_load(tmp_path) -> None:
+    maze = gym.make("RobotMaze-v0")
+    agent = QLearning(maze, seed=1).learn(500)
+    agent.save(tmp_path / "run")
+    tables = dict(np.load(tmp_path / "run" / "tables.npz"))
+    del tables["visits"]
+    np.savez(tmp_path / "run" / "tables.npz", **tables)
+    loaded = QLearning.load(tmp_path / "run", env=maze)
+    assert np.array_equal(loaded.q_table, agent.q_table) and not loaded.visits.any()
