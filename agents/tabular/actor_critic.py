@@ -28,13 +28,13 @@ class TabularActorCriticConfig:
     critic_learning_rate: float = 0.1
     """Step size alpha of the value update (at a state's first visit, when the decay is > 0)."""
     actor_learning_rate_decay: float = 0.0
-    """omega_actor: at the n-th visit of s the actor steps actor_learning_rate / n**omega_actor."""
+    """omega_actor: the n-th visit of s steps actor_learning_rate / n**omega_actor, to average slip noise."""
     critic_learning_rate_decay: float = 0.0
-    """omega_critic: at the n-th visit of s the critic steps critic_learning_rate / n**omega_critic."""
+    """omega_critic: the n-th visit of s steps critic_learning_rate / n**omega_critic, for the same reason."""
     gamma: float = 0.99
     """Discount factor."""
     initial_value: float = 0.0
-    """V(s) before its first update."""
+    """V(s) before its first update; above the returns it makes unvisited states look good (optimism)."""
     credit: Literal["plain", "inverse"] = "plain"
     """"plain": p += beta delta; "inverse": p += beta delta (1 - pi(s,a)) if delta > 0 (`inverse_credit`)."""
     trace_decay: float = 0.0

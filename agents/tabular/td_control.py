@@ -23,7 +23,7 @@ class TDConfig:
     learning_rate: float = 0.1
     """Step size alpha of the TD update (of an entry's first update, when learning_rate_decay > 0)."""
     learning_rate_decay: float = 0.0
-    """omega: the n-th update of Q(s,a) steps learning_rate / n**omega; 0 keeps alpha constant."""
+    """omega: the n-th update of Q(s,a) steps learning_rate / n**omega, averaging slip noise; 0: constant."""
     learning_rate_decay_start: int = 0
     """Updates of an entry at the full learning_rate before the decay begins (see `visit_step_size`)."""
     gamma: float = 0.99
