@@ -5,7 +5,7 @@ every action the critic computes the TD error delta = r + gamma V(s') - V(s) (V(
 termination), and that one scalar drives both:
     V(s)    += critic_learning_rate * delta
     p(s, a) += actor_learning_rate  * delta * c,   c = 1 ("plain") or 1 - pi(s, a) ("inverse"),
-the inverse factor applied to reinforcement only (delta > 0; see `inverse_credit` for why).
+the inverse factor floored at 1/2 (see `inverse_credit` for why).
 With trace_decay = lambda > 0 both updates are spread over eligibility traces instead.
 """
 
@@ -36,7 +36,7 @@ class TabularActorCriticConfig:
     initial_value: float = 0.0
     """V(s) before its first update; above the returns it makes unvisited states look good (optimism)."""
     credit: Literal["plain", "inverse"] = "plain"
-    """"plain": p += beta delta; "inverse": p += beta delta (1 - pi(s,a)) if delta > 0 (`inverse_credit`)."""
+    """"plain": p += beta delta; "inverse": p += beta delta max(1 - pi(s,a), 1/2) (`inverse_credit`)."""
     trace_decay: float = 0.0
     """lambda of the eligibility traces of actor and critic; 0 is the one-step method."""
 
@@ -64,17 +64,22 @@ def draw(probs: np.ndarray, u: float) -> int:
     return min(int(np.searchsorted(np.cumsum(probs), u, side="right")), len(probs) - 1)
 
 
-def inverse_credit(prob: float, delta: float) -> float:
-    """The "inverse" factor of the taken action's step: 1 - pi(s,a) to reinforce it, 1 to punish it.
+INVERSE_CREDIT_FLOOR = 0.5
+"""The least credit of the "inverse" rule (tuning maps 0-19: 0.25 and 0.5 tried, 0.5 kept)."""
 
-    Why not 1 - pi on both signs (the first version): one large TD error (tens, on this reward scale, times
-    beta) can make an action all but certain in one step, and then 1 - pi ~ 0 scales every later negative
-    delta away too. A policy that had settled into a loop of -1 steps (greedy return -100 at the time limit,
-    -96/-98 after collecting powers: not mines) could then never unlearn it; its critic sinks to the loop's
-    own value -1 / (1 - gamma) = -100, where delta is 0 and the loop is a fixed point. The damping is meant
-    to stop an already likely action from being reinforced without bound, not to shield it from punishment.
+
+def inverse_credit(prob: float) -> float:
+    """The "inverse" factor of the taken action's step: 1 - pi(s,a), but never below INVERSE_CREDIT_FLOOR.
+
+    Why the floor (the first version used 1 - pi alone): one large TD error (tens on this reward scale,
+    times beta) can make an action all but certain in one step, and then 1 - pi ~ 0 scales every later
+    negative delta away too. A policy that had settled into a loop of -1 steps (greedy return -100 at the
+    time limit, -96/-98 after collecting powers: loops, not mines) could never unlearn it; its critic sank
+    to the loop's own value -1 / (1 - gamma) = -100, where delta is 0 and the loop is a fixed point. The
+    factor must not depend on the sign of delta either: damping only positive deltas (tried first) makes
+    the update biased under noisy TD errors (slip), pulling every likely action down towards uniform.
     """
-    return 1.0 - prob if delta > 0 else 1.0
+    return max(1.0 - prob, INVERSE_CREDIT_FLOOR)
 
 
 class TabularActorCritic(Tables, Agent):
@@ -111,7 +116,7 @@ class TabularActorCritic(Tables, Agent):
         obs, reward, terminated, truncated = self._step_env(a + self.action_space.start)
         s2 = int(obs) - self.observation_space.start
         delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
-        credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a], delta)
+        credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a])
         self.visits[s] += 1
         n = self.visits[s]
         alpha = visit_step_size(c.critic_learning_rate, n, c.critic_learning_rate_decay)
