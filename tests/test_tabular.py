@@ -125,12 +125,12 @@ def test_softmax_and_inverse_cdf_draw() -> None:
     assert [draw(probs, u) for u in (0.0, 0.24, 0.25, 0.49, 0.5, 0.99)] == [0, 0, 1, 1, 2, 2]
 
 
-@pytest.mark.parametrize(("credit", "factor"), [("plain", 1.0), ("inverse", 0.0)])
+@pytest.mark.parametrize(("credit", "factor"), [("plain", 1.0), ("inverse", 0.5)])
 def test_actor_critic_update_is_the_books_rule(credit: str, factor: float) -> None:
     """One step by hand on the map "SG": right reaches the goal, delta = 100 + 0 - V(S) = 100.
 
-    V(s) += alpha delta; p(s,a) += beta delta c with c = 1 ("plain") or 1 - pi(s,a) ("inverse"), which is
-    ~0 here because the preferences make "right" all but certain.
+    V(s) += alpha delta; p(s,a) += beta delta c with c = 1 ("plain") or max(1 - pi(s,a), 1/2) ("inverse"),
+    the floor 1/2 here because the preferences make "right" all but certain.
     """
     agent = TabularActorCritic(
         gym.make("RobotMaze-v0", desc=["SG"]),

@@ -24,16 +24,16 @@ CONFIGS = [
     ("tabular-actor-critic", {"credit": "plain"}),
     ("tabular-actor-critic", {"credit": "inverse"}),
 ]
-AC_MISSES = {1013}
-"""Report maps where the actor-critic preset misses the exact optimum (8x6, greedy 75.50 vs V* 79.07, both
-credits): a known shortfall stated in the issue-13 note, kept visible here rather than tuned away."""
+AC_MISSES = {("plain", 1013)}
+"""(credit, map seed) where the actor-critic preset misses the exact optimum (1013, 8x6: greedy 72.01 vs V*
+79.07): a known shortfall stated in the issue-13 note, kept visible here rather than tuned away."""
 
 
 CASES = [
     pytest.param(
         name, overrides, seed, size,
         marks=[pytest.mark.xfail(strict=True, reason="AC_MISSES")]
-        if name == "tabular-actor-critic" and seed in AC_MISSES else [],
+        if (overrides.get("credit"), seed) in AC_MISSES else [],
     )
     for name, overrides in CONFIGS
     for seed, size in REPORT_MAPS
@@ -107,15 +107,14 @@ def test_new_fields_are_validated_by_name(cls: type, field: str, value: float) -
         cls(gym.make("RobotMaze-v0"), **{field: value})
 
 
-def test_inverse_credit_damps_reinforcement_but_not_punishment() -> None:
-    """A near-certain action must stay unlearnable-by-nothing: a negative delta moves it at full credit."""
-    assert inverse_credit(0.999, 5.0) == pytest.approx(0.001)
-    assert inverse_credit(0.999, -5.0) == 1.0
+def test_inverse_credit_is_floored_so_a_near_certain_action_can_be_unlearned() -> None:
+    assert inverse_credit(0.2) == pytest.approx(0.8)
+    assert inverse_credit(0.999) == 0.5
     agent = TabularActorCritic(gym.make("RobotMaze-v0", desc=["SG"]), seed=0, actor_learning_rate=0.5,
                                critic_learning_rate=0.5, credit="inverse", initial_value=150.0)
     agent.preferences[0] = [-30.0, 30.0, -30.0, -30.0]
-    agent.learn(1)  # delta = 100 - 150 = -50: right is lowered by 0.5 * 50 although pi(right) ~ 1
-    assert agent.preferences[0, 1] == pytest.approx(30.0 - 25.0)
+    agent.learn(1)  # delta = 100 - 150 = -50: right is lowered by 0.5 * 50 * 1/2 although pi(right) ~ 1
+    assert agent.preferences[0, 1] == pytest.approx(30.0 - 12.5)
 
 
 def test_saves_without_visit_counts_still_load(tmp_path) -> None:
