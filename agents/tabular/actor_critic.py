@@ -4,7 +4,8 @@ The actor is a Gibbs softmax over preferences p(s, a); the critic is a state-val
 every action the critic computes the TD error delta = r + gamma V(s') - V(s) (V(s') = 0 on
 termination), and that one scalar drives both:
     V(s)    += critic_learning_rate * delta
-    p(s, a) += actor_learning_rate  * delta * c,   c = 1 ("plain") or 1 - pi(s, a) ("inverse").
+    p(s, a) += actor_learning_rate  * delta * c,   c = 1 ("plain") or 1 - pi(s, a) ("inverse"),
+the inverse factor floored at 1/2 (see `inverse_credit` for why).
 With trace_decay = lambda > 0 both updates are spread over eligibility traces instead.
 """
 
@@ -17,19 +18,25 @@ import numpy as np
 
 from agents import config as cfg
 from agents.base import Agent
-from agents.tabular.common import Tables
+from agents.tabular.common import Tables, visit_step_size
 
 
 @dataclass
 class TabularActorCriticConfig:
     actor_learning_rate: float = 0.1
-    """Step size beta of the preference update."""
+    """Step size beta of the preference update (at a state's first visit, when the decay is > 0)."""
     critic_learning_rate: float = 0.1
-    """Step size alpha of the value update."""
+    """Step size alpha of the value update (at a state's first visit, when the decay is > 0)."""
+    actor_learning_rate_decay: float = 0.0
+    """omega_actor: the n-th visit of s steps actor_learning_rate / n**omega_actor, to average slip noise."""
+    critic_learning_rate_decay: float = 0.0
+    """omega_critic: the n-th visit of s steps critic_learning_rate / n**omega_critic, for the same reason."""
     gamma: float = 0.99
     """Discount factor."""
+    initial_value: float = 0.0
+    """V(s) before its first update; above the returns it makes unvisited states look good (optimism)."""
     credit: Literal["plain", "inverse"] = "plain"
-    """"plain": p += beta delta; "inverse": p += beta delta (1 - pi(s,a)), smaller steps when likely."""
+    """"plain": p += beta delta; "inverse": p += beta delta max(1 - pi(s,a), 1/2) (`inverse_credit`)."""
     trace_decay: float = 0.0
     """lambda of the eligibility traces of actor and critic; 0 is the one-step method."""
 
@@ -37,7 +44,13 @@ class TabularActorCriticConfig:
         name = "TabularActorCriticConfig"
         cfg.positive(name, actor_learning_rate=self.actor_learning_rate)
         cfg.positive(name, critic_learning_rate=self.critic_learning_rate)
-        cfg.in_unit_interval(name, gamma=self.gamma, trace_decay=self.trace_decay)
+        cfg.in_unit_interval(
+            name,
+            gamma=self.gamma,
+            trace_decay=self.trace_decay,
+            actor_learning_rate_decay=self.actor_learning_rate_decay,
+            critic_learning_rate_decay=self.critic_learning_rate_decay,
+        )
 
 
 def softmax(preferences: np.ndarray) -> np.ndarray:
@@ -51,15 +64,36 @@ def draw(probs: np.ndarray, u: float) -> int:
     return min(int(np.searchsorted(np.cumsum(probs), u, side="right")), len(probs) - 1)
 
 
+INVERSE_CREDIT_FLOOR = 0.5
+"""The least credit of the "inverse" rule (tuning maps 0-19: 0.25 and 0.5 tried, 0.5 kept)."""
+
+
+def inverse_credit(prob: float) -> float:
+    """The "inverse" factor of the taken action's step: 1 - pi(s,a), but never below INVERSE_CREDIT_FLOOR.
+
+    Why the floor (the first version used 1 - pi alone): one large TD error (tens on this reward scale,
+    times beta) can make an action all but certain in one step, and then 1 - pi ~ 0 scales every later
+    negative delta away too. A policy that had settled into a loop of -1 steps (greedy return -100 at the
+    time limit, -96/-98 after collecting powers: loops, not mines) could never unlearn it; its critic sank
+    to the loop's own value -1 / (1 - gamma) = -100, where delta is 0 and the loop is a fixed point. The
+    factor must not depend on the sign of delta either: damping only positive deltas (tried first) makes
+    the update biased under noisy TD errors (slip), pulling every likely action down towards uniform.
+    """
+    return max(1.0 - prob, INVERSE_CREDIT_FLOOR)
+
+
 class TabularActorCritic(Tables, Agent):
     """Separate actor (preferences) and critic (values), both driven by the critic's TD error."""
 
     Config = TabularActorCriticConfig
-    tables = ("preferences", "values")
+    tables = ("preferences", "values", "visits")
+    optional_tables = ("visits",)  # saves before visit counts ran with constant step sizes
 
     def _setup(self) -> None:
         self.preferences = np.zeros((self.n_states, self.n_actions))
-        self.values = np.zeros(self.n_states)
+        self.values = np.full(self.n_states, self.config.initial_value)
+        self.visits = np.zeros(self.n_states, np.int64)
+        """Updates made in each state so far: the n of its step sizes."""
         self._obs: int | None = None
         if self.config.trace_decay > 0:
             self._actor_trace = np.zeros_like(self.preferences)
@@ -82,18 +116,22 @@ class TabularActorCritic(Tables, Agent):
         obs, reward, terminated, truncated = self._step_env(a + self.action_space.start)
         s2 = int(obs) - self.observation_space.start
         delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
-        credit = 1.0 if c.credit == "plain" else 1.0 - pi[a]
+        credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a])
+        self.visits[s] += 1
+        n = self.visits[s]
+        alpha = visit_step_size(c.critic_learning_rate, n, c.critic_learning_rate_decay)
+        beta = visit_step_size(c.actor_learning_rate, n, c.actor_learning_rate_decay)
         if c.trace_decay > 0:
             decay = c.gamma * c.trace_decay
             self._critic_trace *= decay
-            self._critic_trace[s] += 1.0
+            self._critic_trace[s] += alpha
             self._actor_trace *= decay
-            self._actor_trace[s, a] += credit
-            self.values += c.critic_learning_rate * delta * self._critic_trace
-            self.preferences += c.actor_learning_rate * delta * self._actor_trace
+            self._actor_trace[s, a] += beta * credit
+            self.values += delta * self._critic_trace
+            self.preferences += delta * self._actor_trace
         else:
-            self.values[s] += c.critic_learning_rate * delta
-            self.preferences[s, a] += c.actor_learning_rate * delta * credit
+            self.values[s] += alpha * delta
+            self.preferences[s, a] += beta * delta * credit
         self._obs = s2
         if terminated or truncated:
             self._obs = None

@@ -20,6 +20,8 @@ class Tables:
 
     tables: ClassVar[tuple[str, ...]] = ()
     """Attribute names of the arrays saved in tables.npz."""
+    optional_tables: ClassVar[tuple[str, ...]] = ()
+    """Those of `tables` a save of an older version may lack; `_setup`'s arrays stand in for them."""
     observation_space: gym.spaces.Discrete
     action_space: gym.spaces.Discrete
 
@@ -42,15 +44,31 @@ class Tables:
 
     @classmethod
     def _read_state(cls, folder: Path) -> dict[str, Any]:
-        return saving.load_npz(folder / "tables.npz", cls.tables)
+        required = tuple(name for name in cls.tables if name not in cls.optional_tables)
+        return saving.load_npz(folder / "tables.npz", required)
 
     def _set_state(self, state: dict[str, Any]) -> None:
         """Install saved tables, refusing any whose shape does not fit this env's spaces."""
-        for name in self.tables:
+        present = [name for name in self.tables if name in state]
+        for name in present:
             current = getattr(self, name)
             if state[name].shape != current.shape:
                 raise ValueError(
                     f"tables.npz: {name} has shape {state[name].shape}, expected {current.shape}"
                 )
-        for name in self.tables:
+        for name in present:
             setattr(self, name, state[name].astype(getattr(self, name).dtype))
+
+
+def visit_step_size(base: float, visits: float, decay: float, start: int = 0) -> float:
+    """An entry's `visits`-th step size (visits >= 1): `base`, then `base * (start / visits)**decay`.
+
+    decay 0 is the constant step size; decay in (0.5, 1] meets Robbins-Monro (sum alpha = inf, sum
+    alpha^2 < inf) per entry, so stochastic targets (slip) are averaged to their mean instead of chased
+    forever. The first `start` updates keep the full `base`: at gamma 0.99 an early bootstrapped error
+    (the optimistic initial value) only shrinks like exp(-(1 - gamma) * sum alpha), so decaying from the
+    first visit on would leave it in the table for the whole budget.
+    """
+    if decay == 0.0 or visits <= start:
+        return base
+    return base * (max(start, 1) / visits) ** decay
