@@ -117,8 +117,8 @@ class TabularActorCritic(Tables, Agent):
         s2 = int(obs) - self.observation_space.start
         delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
         credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a])
-        self.visits[s] += 1
-        n = self.visits[s]
+        n = int(self.visits[s]) + 1  # a Python int: numpy scalar arithmetic costs microseconds a step
+        self.visits[s] = n
         alpha = visit_step_size(c.critic_learning_rate, n, c.critic_learning_rate_decay)
         beta = visit_step_size(c.actor_learning_rate, n, c.actor_learning_rate_decay)
         if c.trace_decay > 0:

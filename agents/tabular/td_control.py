@@ -104,10 +104,10 @@ class TDControl(Tables, Agent):
         a2 = self._behaviour(s2) if self.on_policy and not terminated else None
         c = self.config
         target = reward if terminated else reward + c.gamma * self._bootstrap(s2, a2)
-        row = self.q_table[s]  # a view: one numpy index instead of three on this hot path
-        self.visits[s, a] += 1
-        alpha = visit_step_size(c.learning_rate, self.visits[s, a], c.learning_rate_decay,
-                                c.learning_rate_decay_start)
+        row, visits = self.q_table[s], self.visits[s]  # views: one numpy index each on this hot path
+        n = int(visits[a]) + 1  # a Python int: numpy scalar arithmetic costs microseconds a step
+        visits[a] = n
+        alpha = visit_step_size(c.learning_rate, n, c.learning_rate_decay, c.learning_rate_decay_start)
         row[a] += alpha * (target - row[a])
         self._obs, self._next_action = s2, a2
         if terminated or truncated:
