@@ -98,10 +98,14 @@ def test_hyperparameters_have_defaults_filled_in_and_are_json() -> None:
     assert hp == {**json.loads(json.dumps(hp))}
     assert hp["learning_rate"] == 0.3 and set(hp) == {
         "learning_rate",
+        "learning_rate_decay",
+        "learning_rate_decay_start",
         "gamma",
+        "initial_value",
         "epsilon_start",
         "epsilon_end",
         "epsilon_decay_steps",
+        "epsilon_decay_per_state",
     }
 
 
