@@ -226,6 +226,7 @@ def test_policy_delay_counts_critic_updates_over_the_whole_run():
 # ---- saves and resume -------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # a few hundred updates, four times over (the fast loop stays under a minute)
 @pytest.mark.parametrize(("cls", "noise"), [(TD3, "normal"), (DDPG, "ornstein-uhlenbeck")])
 def test_resume_is_exact(tmp_path, cls, noise):
     """2 x 200 steps equal 200 + save/load + 200 (200 ends Pendulum's first episode), and 150 + 250 too."""
@@ -241,6 +242,7 @@ def test_resume_is_exact(tmp_path, cls, noise):
     assert_same_agent(twice, again)
 
 
+@pytest.mark.slow
 def test_same_seed_same_results_other_seed_other_results():
     hp = {**FAST, "train_freq": 4, "gradient_steps": 4}
     a, b, c = (TD3("Pendulum-v1", seed=s, **hp).learn(300) for s in (11, 11, 12))
