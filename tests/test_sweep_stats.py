@@ -61,3 +61,19 @@ def test_bootstrap_interval_is_repeatable_and_shrinks_with_more_runs() -> None:
     assert bootstrap_ci([7.0]) == (7.0, 7.0)
     # identical values: no spread at all
     assert bootstrap_ci([2.0, 2.0, 2.0, 2.0]) == (2.0, 2.0)
+
+
+
+def test_bootstrap_interval_of_a_worked_example() -> None:
+    """Two runs, 0 and 1. A resample of two is {0,0}, {0,1} or {1,1}: its IQM (nothing trimmed at n = 2) is
+    0, 0.5 or 1 with probabilities 1/4, 1/2, 1/4. Of 2000 resamples some 500 are 0 and some 500 are 1, so the
+    2.5th and 97.5th percentiles are exactly 0 and 1; an 80% interval takes its 10th and 90th percentiles of
+    the same 2000 draws (seed 0), which are counted here directly."""
+    assert bootstrap_ci([0.0, 1.0]) == (0.0, 1.0)
+    draws = np.random.default_rng(0).integers(2, size=(2000, 2)).mean(axis=1)
+    zeros, ones = int((draws == 0).sum()), int((draws == 1).sum())
+    assert zeros > 200 and ones > 200  # each end holds more than 10%: the 80% interval is [0, 1] as well
+    assert bootstrap_ci([0.0, 1.0], confidence=0.8) == (0.0, 1.0)
+    # a 20% interval (40th-60th percentiles) lies inside the middle half of the draws, all 0.5
+    assert zeros < 800 and ones < 800
+    assert bootstrap_ci([0.0, 1.0], confidence=0.2) == (0.5, 0.5)
