@@ -241,7 +241,7 @@ def verdict(row: Row, ours: dict[str, Any], theirs: dict[str, Any], n: int) -> s
         misses.append(
             f"mean {ours['mean']:,.1f} < {target:,.1f}" + (" (SB3's defaults)" if row.defaults else "")
         )
-    if ours["failed"] or ours["learned"] < n:
+    if ours["failed"] or (ours["learned"] < n and not row.defaults):  # defaults: only "no worse than SB3's"
         misses.append(f"{n - ours['learned']} of {n} seeds did not learn")
     ratio = ours["seconds"] / theirs["seconds"] if theirs.get("n_ok") else None
     if ratio is None:
@@ -294,7 +294,8 @@ def markdown(results: dict[str, Any]) -> str:
                           key=lambda r: r["seed"])  # fmt: skip
             cells[side], summary[side] = side_cells(runs, seeds, bar)
             details.append(f"- {row.id} {side}: " + ", ".join(_per_seed(r) for r in runs))
-        target = f"{verdict(row, summary['ours'], summary['sb3'], len(seeds))} (mean >= {row.target:g})"
+        bound = "SB3's mean with its defaults" if row.defaults else f"{row.target:g}"
+        target = f"{verdict(row, summary['ours'], summary['sb3'], len(seeds))} (mean >= {bound})"
         if results["args"].get("steps"):
             target = "does not apply (budget overridden): " + target
         name = f"{row.id}: {row.agent} vs SB3 {row.algo.upper()}, {row.env}"
