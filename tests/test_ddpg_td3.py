@@ -293,6 +293,7 @@ def test_a_save_that_does_not_fit_the_env_is_refused(tmp_path):
 # ---- learning ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # a learning test
 @pytest.mark.parametrize("cls", [DDPG, TD3])
 def test_learns_the_best_action_of_a_bandit_with_asymmetric_bounds(cls):
     agent = cls(Reach(), seed=15, **{**FAST, "gamma": 0.0, "learning_starts": 200}).learn(1500)

@@ -58,6 +58,7 @@ def test_reaches_the_exact_optimum_of_the_default_maze(
     assert evaluate(agent, "RobotMaze-v0", n_episodes=1) == [maze_optimum]
 
 
+@pytest.mark.slow  # 10 runs x 500 episodes of two agents
 def test_cliff_walking_example_6_6_sarsa_safe_path_q_learning_optimal_path() -> None:
     """S&B Example 6.6: alpha 0.5, constant epsilon 0.1, gamma 1; online returns averaged over 10 runs.
 
