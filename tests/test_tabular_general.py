@@ -40,6 +40,7 @@ CASES = [
 ]
 
 
+@pytest.mark.slow  # 20 learning runs (the fast loop stays under a minute)
 @pytest.mark.parametrize(("name", "overrides", "map_seed", "size"), CASES)
 def test_preset_reaches_the_exact_optimum_of_report_maps(
     name: str, overrides: dict, map_seed: int, size: list[int]
