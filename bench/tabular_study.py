@@ -184,9 +184,11 @@ def main(argv: list[str] | None = None) -> None:
         args.json.write_text(json.dumps(rows, indent=1))
     headers = ["configuration", "maps optimal"] + (["within 1% of V*"] if args.slip > 0 else [])
     headers += ["median gap", "IQM gap [95% CI]", "min - max gap"]
-    print(f"maps: seeds {seeds[0]}-{seeds[-1]} ({args.maps}), agent seed = map seed, slip {args.slip}, "
-          f"gamma {GAMMA}, budget max(50k, 200 x n_states) steps; overrides {overrides or 'none'}; "
-          f"{elapsed:.0f} s")
+    print(
+        f"maps: seeds {seeds[0]}-{seeds[-1]} ({args.maps}), agent seed = map seed, slip {args.slip}, "
+        f"gamma {GAMMA}, budget max(50k, 200 x n_states) steps; overrides {overrides or 'none'}; "
+        f"{elapsed:.0f} s"
+    )
     print("| " + " | ".join(headers) + " |")
     print("|" + " --- |" * len(headers))
     for config in configs:
@@ -198,8 +200,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{config}: gap {format_report(protocol_report([r['gap'] for r in mine], seeds), digits=3)}")
         bad = [r for r in mine if not (r["optimal"] if args.slip == 0 else r["within_1pct"])]
         for r in bad:
-            print(f"    map {r['map_seed']} {r['size'][0]}x{r['size'][1]} P{r['n_powers']} "
-                  f"states {r['n_states']}: V* {r['v_star']:.3f}, greedy {r['v_greedy']:.3f} ({r['end']})")
+            print(
+                f"    map {r['map_seed']} {r['size'][0]}x{r['size'][1]} P{r['n_powers']} "
+                f"states {r['n_states']}: V* {r['v_star']:.3f}, greedy {r['v_greedy']:.3f} ({r['end']})"
+            )
 
 
 if __name__ == "__main__":

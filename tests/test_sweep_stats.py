@@ -63,7 +63,6 @@ def test_bootstrap_interval_is_repeatable_and_shrinks_with_more_runs() -> None:
     assert bootstrap_ci([2.0, 2.0, 2.0, 2.0]) == (2.0, 2.0)
 
 
-
 def test_bootstrap_interval_of_a_worked_example() -> None:
     """Two runs, 0 and 1. A resample of two is {0,0}, {0,1} or {1,1}: its IQM (nothing trimmed at n = 2) is
     0, 0.5 or 1 with probabilities 1/4, 1/2, 1/4. Of 2000 resamples some 500 are 0 and some 500 are 1, so the

@@ -31,9 +31,13 @@ AC_MISSES = {("plain", 1013)}
 
 CASES = [
     pytest.param(
-        name, overrides, seed, size,
+        name,
+        overrides,
+        seed,
+        size,
         marks=[pytest.mark.xfail(strict=True, reason="AC_MISSES")]
-        if (overrides.get("credit"), seed) in AC_MISSES else [],
+        if (overrides.get("credit"), seed) in AC_MISSES
+        else [],
     )
     for name, overrides in CONFIGS
     for seed, size in REPORT_MAPS
@@ -67,8 +71,14 @@ def test_visit_step_size_decays_per_visit_from_the_base() -> None:
 
 def test_learning_rate_decay_drives_the_q_update() -> None:
     """On "SG" right ends every episode with 100; the n-th update of Q(S, right) steps 0.5 / n."""
-    agent = QLearning(gym.make("RobotMaze-v0", desc=["SG"]), seed=0, learning_rate=0.5,
-                      learning_rate_decay=1.0, epsilon_start=0.0, epsilon_end=0.0)
+    agent = QLearning(
+        gym.make("RobotMaze-v0", desc=["SG"]),
+        seed=0,
+        learning_rate=0.5,
+        learning_rate_decay=1.0,
+        epsilon_start=0.0,
+        epsilon_end=0.0,
+    )
     agent.q_table[0] = [-1.0, 0.0, -1.0, -1.0]
     agent.learn(3)
     q = 0.0
@@ -111,8 +121,14 @@ def test_new_fields_are_validated_by_name(cls: type, field: str, value: float) -
 def test_inverse_credit_is_floored_so_a_near_certain_action_can_be_unlearned() -> None:
     assert inverse_credit(0.2) == pytest.approx(0.8)
     assert inverse_credit(0.999) == 0.5
-    agent = TabularActorCritic(gym.make("RobotMaze-v0", desc=["SG"]), seed=0, actor_learning_rate=0.5,
-                               critic_learning_rate=0.5, credit="inverse", initial_value=150.0)
+    agent = TabularActorCritic(
+        gym.make("RobotMaze-v0", desc=["SG"]),
+        seed=0,
+        actor_learning_rate=0.5,
+        critic_learning_rate=0.5,
+        credit="inverse",
+        initial_value=150.0,
+    )
     agent.preferences[0] = [-30.0, 30.0, -30.0, -30.0]
     agent.learn(1)  # delta = 100 - 150 = -50: right is lowered by 0.5 * 50 * 1/2 although pi(right) ~ 1
     assert agent.preferences[0, 1] == pytest.approx(30.0 - 12.5)
