@@ -26,10 +26,11 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import common  # noqa: E402  (bench/, this script's folder)
+from tune import parse_pairs  # noqa: E402
+
 from experiment.stats import format_report, protocol_report  # noqa: E402
 
-REPORT_START = 1000
-"""Map and agent seeds from here on are report seeds: never read while tuning."""
 CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "q-learning": ("q-learning", {}),
     "sarsa": ("sarsa", {}),
@@ -55,13 +56,8 @@ def budget(n_states: int) -> int:
 
 def map_seeds(kind: str, n_maps: int, first: int | None) -> list[int]:
     """The map seeds of a run, refusing any that belong to the other side of the tuning/report split."""
-    start = (0 if kind == "tuning" else REPORT_START) if first is None else first
-    seeds = list(range(start, start + n_maps))
-    if kind == "tuning" and seeds[-1] >= REPORT_START:
-        raise SystemExit(f"--maps tuning reads seeds below {REPORT_START} only; asked {start}-{seeds[-1]}")
-    if kind == "report" and seeds[0] < REPORT_START:
-        raise SystemExit(f"--maps report reads seeds {REPORT_START} and up only; asked {start}-{seeds[-1]}")
-    return seeds
+    start = (0 if kind == "tuning" else common.REPORT_SEEDS_FROM) if first is None else first
+    return common.require_seeds(list(range(start, start + n_maps)), kind)
 
 
 def greedy_end(base: Any, greedy: Any) -> str:
@@ -116,19 +112,6 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def parse_sets(pairs: list[str]) -> dict[str, Any]:
-    out = {}
-    for pair in pairs:
-        key, sep, text = pair.partition("=")
-        if not sep:
-            raise SystemExit(f"--set {pair!r}: expected KEY=VALUE")
-        try:
-            out[key] = json.loads(text)
-        except json.JSONDecodeError:
-            out[key] = text
-    return out
-
-
 def summarise(config: str, rows: list[dict[str, Any]], slip: float) -> list[str]:
     """One configuration's line: maps optimal (and within 1% when slipping), the gap's statistics."""
     n = len(rows)
@@ -163,7 +146,7 @@ def main(argv: list[str] | None = None) -> None:
     if unknown:
         raise SystemExit(f"unknown configuration {unknown[0]!r}; choose from {', '.join(CONFIGS)}")
     seeds = map_seeds(args.maps, args.n_maps, args.first_map)
-    overrides = parse_sets(args.set)
+    overrides = parse_pairs(args.set, "--set", many=False)
     tasks = [
         {
             "config": c,

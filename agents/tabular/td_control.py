@@ -48,9 +48,11 @@ class TDConfig:
             epsilon_end=self.epsilon_end,
             learning_rate_decay=self.learning_rate_decay,
         )
-        cfg.non_negative("TDConfig", epsilon_decay_per_state=self.epsilon_decay_per_state)
-        if self.learning_rate_decay_start < 0:
-            raise ValueError(f"learning_rate_decay_start must be >= 0, got {self.learning_rate_decay_start}")
+        cfg.non_negative(
+            "TDConfig",
+            epsilon_decay_per_state=self.epsilon_decay_per_state,
+            learning_rate_decay_start=self.learning_rate_decay_start,
+        )
         if self.epsilon_decay_steps < 0:
             raise ValueError(f"epsilon_decay_steps must be >= 0, got {self.epsilon_decay_steps}")
 
