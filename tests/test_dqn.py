@@ -210,7 +210,8 @@ def test_non_finite_inputs_and_losses_are_refused():
         agent.learn(100)
     agent = DQN("CartPole-v1", seed=0, **FAST)
     agent.q_network.weights[0].assign(np.full(agent.q_network.weights[0].shape, np.nan))
-    with pytest.raises(FloatingPointError, match="non-finite weight_norm"):
+    # NaN weights: the loss shows them, or the weights' norm where a fused MatMul+ReLU kernel hides them
+    with pytest.raises(FloatingPointError, match="non-finite (loss|weight_norm)"):
         agent.learn(300)
 
 

@@ -169,14 +169,16 @@ class NaNAt(gym.Env):
     [
         ("ActorCritic", "actor", "non-finite actor_loss at step 10: training stopped"),  # the first update
         ("ActorCritic", "critic", "non-finite critic_loss at step 10: training stopped"),
-        ("DQN", "q_network", "non-finite weight_norm at step 110: training stopped"),  # the first block
+        # the first block; which quantity shows the NaN first depends on the CPU's kernels: a fused
+        # MatMul+ReLU can turn NaN weights into a finite loss (then the weights' norm names it)
+        ("DQN", "q_network", "non-finite (loss|weight_norm) at step 110: training stopped"),
     ],
 )
 def test_a_nan_weight_stops_training_naming_step_and_quantity(agent: str, network: str, says: str) -> None:
     learner = build(agent)
     weight = getattr(learner, network).weights[0]
     weight.assign(np.full(weight.shape, np.nan))
-    with pytest.raises(FloatingPointError, match=re.escape(says)):
+    with pytest.raises(FloatingPointError, match=says):
         learner.learn(300)
 
 

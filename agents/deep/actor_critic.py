@@ -189,7 +189,7 @@ class ActorCritic(Agent):
                 per_step = 0.5 * tf.square(error)
             critic_loss = tf.reduce_mean(per_step)
         critic_grads = critic_tape.gradient(critic_loss, self.critic.trainable_variables)
-        self.critic_optimizer.apply_gradients(zip(critic_grads, self.critic.trainable_variables, strict=True))
+        networks.apply_gradients(self.critic_optimizer, critic_grads, self.critic.trainable_variables)
 
         if c.normalize_advantages:
             mean, variance = tf.nn.moments(advantages, axes=[0])
@@ -208,7 +208,7 @@ class ActorCritic(Agent):
                 entropy = tf.reduce_mean(gaussian_entropy(log_std))
             actor_loss = -tf.reduce_mean(advantages * log_prob) - c.entropy_coef * entropy
         actor_grads = actor_tape.gradient(actor_loss, self.actor_variables)
-        self.actor_optimizer.apply_gradients(zip(actor_grads, self.actor_variables, strict=True))
+        networks.apply_gradients(self.actor_optimizer, actor_grads, self.actor_variables)
 
         return {
             "actor_loss": actor_loss,

@@ -192,12 +192,12 @@ class DDPG(OffPolicyAgent):
                 q = critic([obs[i], actions[i]], training=True)[:, 0]
                 critic_loss = tf.reduce_mean(tf.square(y - q))
             grads = tape.gradient(critic_loss, critic.trainable_variables)
-            critic_optimizer.apply_gradients(zip(grads, critic.trainable_variables, strict=True))
+            networks.apply_gradients(critic_optimizer, grads, critic.trainable_variables)
 
             with tf.GradientTape() as tape:
                 actor_loss = -tf.reduce_mean(critic([obs[i], actor(obs[i], training=True)], training=False))
             grads = tape.gradient(actor_loss, actor.trainable_variables)
-            actor_optimizer.apply_gradients(zip(grads, actor.trainable_variables, strict=True))
+            networks.apply_gradients(actor_optimizer, grads, actor.trainable_variables)
 
             self._update_targets()
             critic_loss_sum += critic_loss

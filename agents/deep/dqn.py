@@ -180,7 +180,7 @@ class DQN(OffPolicyAgent):
                 q_taken = tf.gather(online(obs[i], training=True), actions[i], axis=1, batch_dims=1)
                 loss = huber(tf.stop_gradient(y), q_taken)
             grads = tape.gradient(loss, online.trainable_variables)
-            optimizer.apply_gradients(zip(grads, online.trainable_variables, strict=True))
+            networks.apply_gradients(optimizer, grads, online.trainable_variables)
             total_loss += loss
         return {
             "loss": total_loss / c.gradient_steps,

@@ -122,6 +122,49 @@ def set_optimizer_arrays(
         slot.assign(value)
 
 
+def _fusable_adam(optimizer: keras.optimizers.Optimizer) -> bool:
+    """Plain Adam: nothing of Keras' apply() beyond the step itself and global-norm clipping."""
+    o = optimizer
+    return (
+        type(o) is keras.optimizers.Adam
+        and not (o.amsgrad or o.use_ema or o.clipnorm or o.clipvalue or o.weight_decay)
+        and not o.gradient_accumulation_steps
+    )
+
+
+def apply_gradients(optimizer: keras.optimizers.Optimizer, grads: list[Any], variables: list[Any]) -> None:
+    """`optimizer.apply_gradients`, with plain Adam run by TensorFlow's fused Adam kernel.
+
+    Same arithmetic (Keras' Adam is TF's: lr sqrt(1 - b2^t) / (1 - b1^t) m / (sqrt(v) + eps)), on the
+    optimiser's own slots and step count, so saves, loads and resumes see no difference. Why: Keras 3's Adam
+    adds ~25 graph ops a variable; tracing them was 0.27 s of ActorCritic's 0.7 s first update on CartPole
+    and each update ran 0.3 ms slower (bench/profile_agent.py --startup; the start-up table of
+    bench/results.md). Other optimisers go through Keras unchanged.
+    """
+    if not _fusable_adam(optimizer):
+        optimizer.apply_gradients(zip(grads, variables, strict=True))
+        return
+    if optimizer.global_clipnorm:
+        grads, _ = tf.clip_by_global_norm(grads, optimizer.global_clipnorm)
+    step = tf.cast(optimizer.iterations + 1, tf.float32)
+    learning_rate = tf.cast(optimizer.learning_rate, tf.float32)
+    for grad, variable in zip(grads, variables, strict=True):
+        index = optimizer._get_variable_index(variable)  # Keras' own slot variables for this weight
+        tf.raw_ops.ResourceApplyAdam(
+            var=variable.handle,
+            m=optimizer._momentums[index].handle,
+            v=optimizer._velocities[index].handle,
+            beta1_power=tf.pow(tf.constant(optimizer.beta_1, tf.float32), step),
+            beta2_power=tf.pow(tf.constant(optimizer.beta_2, tf.float32), step),
+            lr=learning_rate,
+            beta1=tf.constant(optimizer.beta_1, tf.float32),
+            beta2=tf.constant(optimizer.beta_2, tf.float32),
+            epsilon=tf.constant(optimizer.epsilon, tf.float32),
+            grad=tf.cast(grad, variable.dtype),
+        )
+    optimizer.iterations.assign_add(1)
+
+
 def weight_arrays(prefix: str, model: keras.Model) -> dict[str, np.ndarray]:
     """A model's weights as named arrays (target networks, whose architecture is their online twin's)."""
     return {f"{prefix}/{i}": w.numpy() for i, w in enumerate(model.weights)}

@@ -19,6 +19,7 @@ import numpy as np
 import tensorflow as tf
 
 from agents import config as cfg
+from agents.deep import networks
 from agents.deep.ddpg import DDPG, DDPGConfig
 from agents.deep.replay import Batch
 
@@ -108,7 +109,7 @@ class TD3(DDPG):
                 q_2 = critic_2([obs[i], actions[i]], training=True)[:, 0]
                 critic_loss = tf.reduce_mean(tf.square(y - q_1)) + tf.reduce_mean(tf.square(y - q_2))
             grads = tape.gradient(critic_loss, critic_variables)
-            critic_optimizer.apply_gradients(zip(grads, critic_variables, strict=True))
+            networks.apply_gradients(critic_optimizer, grads, critic_variables)
             critic_loss_sum += critic_loss
 
             if critic_optimizer.iterations % c.policy_delay == 0:
@@ -116,7 +117,7 @@ class TD3(DDPG):
                     q_of_policy = critic_1([obs[i], actor(obs[i], training=True)], training=False)
                     actor_loss = -tf.reduce_mean(q_of_policy)
                 grads = tape.gradient(actor_loss, actor.trainable_variables)
-                actor_optimizer.apply_gradients(zip(grads, actor.trainable_variables, strict=True))
+                networks.apply_gradients(actor_optimizer, grads, actor.trainable_variables)
                 self._update_targets()
                 actor_loss_sum += actor_loss
                 actor_updates += 1.0
