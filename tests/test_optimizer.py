@@ -24,7 +24,8 @@ def run(optimizer: keras.optimizers.Optimizer, fused: bool, steps: int = 6) -> l
     def update() -> None:
         with tf.GradientTape() as tape:
             hidden = tf.tanh(x @ variables[0] + variables[1])
-            loss = tf.reduce_mean(tf.square(hidden @ variables[2] - y)) * 50.0  # big gradients: clipping bites
+            # x 50: big gradients, so that the clipped case clips
+            loss = tf.reduce_mean(tf.square(hidden @ variables[2] - y)) * 50.0
         grads = tape.gradient(loss, variables)
         if fused:
             networks.apply_gradients(optimizer, grads, variables)
