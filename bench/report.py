@@ -111,9 +111,14 @@ def _per_seed(r: dict[str, Any]) -> str:
 
 def startup(runs: list[dict[str, Any]]) -> str:
     rows = []
-    for side, agent, name in (("ours", "actor-critic", "ours: ActorCritic"), ("sb3", "a2c", "SB3 A2C"),
-                              ("ours", "dqn", "ours: DQN"), ("sb3", "dqn", "SB3 DQN")):  # fmt: skip
+    names = (("ours", "actor-critic", "ours: ActorCritic"),
+             ("baseline", "actor-critic", "ActorCritic at the --baseline tree"), ("sb3", "a2c", "SB3 A2C"),
+             ("ours", "dqn", "ours: DQN"), ("baseline", "dqn", "DQN at the --baseline tree"),
+             ("sb3", "dqn", "SB3 DQN"))  # fmt: skip
+    for side, agent, name in names:
         ok = [r for r in _ok(runs, side) if r["agent"] == agent]
+        if not ok and side == "baseline":
+            continue
         if not ok:
             rows.append([name, "not available", "", "", "", ""])
             continue
@@ -133,9 +138,9 @@ def startup(runs: list[dict[str, Any]]) -> str:
         "## Start-up: the fixed cost of a fresh process (imports excluded)\n\n"
         + common.md_table(["", "steps per learn()", "construction s", "first learn() s (one update, tracing)",
                            "second learn() s", "fixed cost s (construction + first - second)"], rows)
-        + f"\n\n{len(runs) // 4 or 1} repeat(s), each its own process; medians (min-max). A2C: a learn() is "
-        "one rollout and its update. DQN: after a learn() of the steps before learning starts (not shown), "
-        "a learn() is train_freq steps ending in one block of gradient steps.\n"
+        + f"\n\n{len({r['seed'] for r in runs}) or 1} repeat(s), each its own process; medians (min-max). "
+        "A2C: a learn() is one rollout and its update. DQN: after a learn() of the steps before learning "
+        "starts (not shown), a learn() is train_freq steps ending in one block of gradient steps.\n"
     )  # fmt: skip
 
 

@@ -212,9 +212,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             )
     repeats = 1 if q else 3
     if "startup" in only:
+        base = [str(args.baseline)] if args.baseline else []
+        order = [("ours", "actor-critic", None), *(("baseline", "actor-critic", p) for p in base),
+                 ("sb3", "a2c", None), ("ours", "dqn", None), *(("baseline", "dqn", p) for p in base),
+                 ("sb3", "dqn", None)]  # fmt: skip
         for r in range(repeats):
-            for side, agent in (("ours", "actor-critic"), ("sb3", "a2c"), ("ours", "dqn"), ("sb3", "dqn")):
-                go("startup", dict(task="startup", side=side, agent=agent, seed=args.seeds[0] + r, threads=1))
+            for side, agent, path in order:
+                task = dict(task="startup", side=side, agent=agent, seed=args.seeds[0] + r, threads=1)
+                go("startup", task, path)
     steps, warmup = (5000, 1000) if q else (50_000, 5000)
     if "throughput" in only:
         sides = [
@@ -252,7 +257,7 @@ def main() -> None:
     )
     parser.add_argument("--every", type=int, default=2500, help="env steps between evaluations (both sides)")
     parser.add_argument(
-        "--baseline", type=Path, help="a checkout whose agents/ also runs the throughput worker"
+        "--baseline", type=Path, help="a checkout whose agents/ also runs the start-up and throughput workers"
     )
     parser.add_argument("--parallel", type=int, default=1, choices=(1, 2), help="solve runs at once")
     parser.add_argument("--quick", action="store_true", help="tiny caps, 1 seed: a smoke test of the harness")

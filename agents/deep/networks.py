@@ -125,10 +125,12 @@ def set_optimizer_arrays(
 def _fusable_adam(optimizer: keras.optimizers.Optimizer) -> bool:
     """Plain Adam: nothing of Keras' apply() beyond the step itself and global-norm clipping."""
     o = optimizer
+    extras = ("amsgrad", "use_ema", "clipnorm", "clipvalue", "weight_decay", "gradient_accumulation_steps")
     return (
         type(o) is keras.optimizers.Adam
-        and not (o.amsgrad or o.use_ema or o.clipnorm or o.clipvalue or o.weight_decay)
-        and not o.gradient_accumulation_steps
+        and o.built
+        and not any(getattr(o, name, None) for name in extras)
+        and getattr(o, "loss_scale_factor", None) in (None, 1.0)
     )
 
 
