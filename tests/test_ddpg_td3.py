@@ -339,19 +339,10 @@ def test_train_py_trains_resumes_and_evaluates_td3(tmp_path):
     # short evaluations: the acting, not the mechanics under test, was most of this test's minute and a half
     quick = ["--eval-every", "100", "--eval-episodes", "1", "--episodes", "2"]
     first = [train, "--agent", "td3", "--env", "Pendulum-v1", "--timesteps", "400", *sets, *quick, "--json"]
+    folder = str(tmp_path / "run")
     runs = [
-        [*first, "--out", str(tmp_path / "run"), "--no-progress"],
-        [
-            train,
-            "--resume",
-            str(tmp_path / "run"),
-            "--timesteps",
-            "200",
-            "--episodes",
-            "2",
-            "--json",
-            "--no-progress",
-        ],
+        [*first, "--out", folder, "--no-progress"],
+        [train, "--resume", folder, "--timesteps", "200", "--episodes", "2", "--json", "--no-progress"],
         [train, "--evaluate", str(tmp_path / "run"), "--episodes", "2", "--json"],
     ]
     results = []

@@ -139,9 +139,9 @@ def apply_gradients(optimizer: keras.optimizers.Optimizer, grads: list[Any], var
 
     Same arithmetic (Keras' Adam is TF's: lr sqrt(1 - b2^t) / (1 - b1^t) m / (sqrt(v) + eps)), on the
     optimiser's own slots and step count, so saves, loads and resumes see no difference. Why: Keras 3's Adam
-    adds ~25 graph ops a variable; tracing them was 0.27 s of ActorCritic's 0.7 s first update on CartPole
-    and each update ran 0.3 ms slower (bench/profile_agent.py --startup; the start-up table of
-    bench/results.md). Other optimisers go through Keras unchanged.
+    adds ~25 graph ops a variable; ActorCritic's first update on CartPole (tracing it) took 0.99 s with them
+    and 0.60 s without (`bench/vs_sb3.py --only startup --baseline`, both trees in one run: the start-up
+    table of bench/results.md). Other optimisers go through Keras unchanged.
     """
     if not _fusable_adam(optimizer):
         optimizer.apply_gradients(zip(grads, variables, strict=True))
@@ -150,18 +150,22 @@ def apply_gradients(optimizer: keras.optimizers.Optimizer, grads: list[Any], var
         grads, _ = tf.clip_by_global_norm(grads, optimizer.global_clipnorm)
     step = tf.cast(optimizer.iterations + 1, tf.float32)
     learning_rate = tf.cast(optimizer.learning_rate, tf.float32)
+    beta_1 = tf.constant(optimizer.beta_1, tf.float32)
+    beta_2 = tf.constant(optimizer.beta_2, tf.float32)
+    epsilon = tf.constant(optimizer.epsilon, tf.float32)
+    beta_1_power, beta_2_power = tf.pow(beta_1, step), tf.pow(beta_2, step)  # once, for every variable
     for grad, variable in zip(grads, variables, strict=True):
         index = optimizer._get_variable_index(variable)  # Keras' own slot variables for this weight
         tf.raw_ops.ResourceApplyAdam(
             var=variable.handle,
             m=optimizer._momentums[index].handle,
             v=optimizer._velocities[index].handle,
-            beta1_power=tf.pow(tf.constant(optimizer.beta_1, tf.float32), step),
-            beta2_power=tf.pow(tf.constant(optimizer.beta_2, tf.float32), step),
+            beta1_power=beta_1_power,
+            beta2_power=beta_2_power,
             lr=learning_rate,
-            beta1=tf.constant(optimizer.beta_1, tf.float32),
-            beta2=tf.constant(optimizer.beta_2, tf.float32),
-            epsilon=tf.constant(optimizer.epsilon, tf.float32),
+            beta1=beta_1,
+            beta2=beta_2,
+            epsilon=epsilon,
             grad=tf.cast(grad, variable.dtype),
         )
     optimizer.iterations.assign_add(1)
