@@ -45,9 +45,8 @@ class ActorCritic(Agent):
     """A2C with separate actor and critic networks; Discrete or Box observations and actions."""
 
     Config = ActorCriticConfig
-    retired_hyperparameters: ClassVar[dict[str, Any]] = {
-        "vectorization": "sync"
-    }  # 0.1's "native" mode (next-step autoreset) is gone
+    # 0.1's "native" mode (next-step autoreset) is gone
+    retired_hyperparameters: ClassVar[dict[str, Any]] = {"vectorization": "sync"}
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
@@ -72,18 +71,22 @@ class ActorCritic(Agent):
         """Raw observations -> action logits (Discrete) or the Gaussian mean (Box)."""
         c = self.config
         inputs, x = self.observation_input()
-        x = networks.mlp(x, c.hidden, c.activation, gain=np.sqrt(2.0))
+        x = networks.mlp(x, c.hidden, c.activation, gain=np.sqrt(2.0), torch_init=not c.ortho_init)
         n_out = int(self.action_space.n) if self.discrete_actions else int(self.action_space.shape[0])
         # A small last layer: the first policy is near-uniform (or its mean near zero).
-        out = networks.dense(n_out, gain=0.01, name="logits" if self.discrete_actions else "mean")(x)
-        return keras.Model(inputs, out, name="actor")
+        fan_in = None if c.ortho_init else int(x.shape[-1])
+        out = networks.dense(
+            n_out, gain=0.01, name="logits" if self.discrete_actions else "mean", fan_in=fan_in
+        )
+        return keras.Model(inputs, out(x), name="actor")
 
     def build_critic(self) -> keras.Model:
         """Raw observations -> V(s), shape (batch, 1)."""
         c = self.config
         inputs, x = self.observation_input()
-        x = networks.mlp(x, c.hidden, c.activation, gain=np.sqrt(2.0))
-        return keras.Model(inputs, networks.dense(1, gain=1.0, name="value")(x), name="critic")
+        x = networks.mlp(x, c.hidden, c.activation, gain=np.sqrt(2.0), torch_init=not c.ortho_init)
+        value = networks.dense(1, gain=1.0, name="value", fan_in=None if c.ortho_init else int(x.shape[-1]))
+        return keras.Model(inputs, value(x), name="critic")
 
     def _setup(self) -> None:
         networks.seed_everything(self.seed)
@@ -112,11 +115,12 @@ class ActorCritic(Agent):
         self.actor_variables = list(self.actor.trainable_variables)
         if self.log_std is not None:
             self.actor_variables.append(self.log_std)
-        clip = c.max_grad_norm or None
+        clip = None if c.clip_jointly else c.max_grad_norm or None  # joint clipping is in _update_step
+        eps = c.optimizer_epsilon
         if c.optimizer == "adam":
-            make = lambda lr: keras.optimizers.Adam(lr, epsilon=1e-5, global_clipnorm=clip)  # noqa: E731
-        else:  # A2C's paper and Stable-Baselines3: RMSprop, rho 0.99, eps 1e-5
-            make = lambda lr: keras.optimizers.RMSprop(lr, rho=0.99, epsilon=1e-5, global_clipnorm=clip)  # noqa: E731
+            make = lambda lr: keras.optimizers.Adam(lr, epsilon=eps, global_clipnorm=clip)  # noqa: E731
+        else:  # A2C's paper and Stable-Baselines3: RMSprop, rho 0.99
+            make = lambda lr: keras.optimizers.RMSprop(lr, rho=0.99, epsilon=eps, global_clipnorm=clip)  # noqa: E731
         self.actor_optimizer = make(c.actor_learning_rate)
         self.critic_optimizer = make(c.critic_learning_rate)
         self.actor_optimizer.build(self.actor_variables)
@@ -132,14 +136,9 @@ class ActorCritic(Agent):
         grid = (r.n_steps, r.n_envs)
         obs_spec = tf.TensorSpec((*grid, *r.obs_shape), tf.as_dtype(r.obs_dtype))
         flag_spec = tf.TensorSpec(grid, tf.float32)
-        signature = [
-            obs_spec,  # obs
-            obs_spec,  # next_obs
-            tf.TensorSpec((*grid, *r.action_shape), tf.as_dtype(r.action_dtype)),  # actions
-            flag_spec,  # rewards
-            flag_spec,  # terminated
-            flag_spec,  # done
-        ]
+        action_spec = tf.TensorSpec((*grid, *r.action_shape), tf.as_dtype(r.action_dtype))
+        # _update_step's arguments: obs, next_obs, actions, rewards, terminated, done
+        signature = [obs_spec, obs_spec, action_spec, flag_spec, flag_spec, flag_spec]
         # Traced once for these fixed shapes; the concrete function is called with tensors directly, which
         # skips tf.function's argument matching (about 0.4 ms a call, bench/profile_agent.py).
         self._update = tf.function(self._update_step, input_signature=signature, autograph=False)
@@ -189,7 +188,6 @@ class ActorCritic(Agent):
                 per_step = 0.5 * tf.square(error)
             critic_loss = tf.reduce_mean(per_step)
         critic_grads = critic_tape.gradient(critic_loss, self.critic.trainable_variables)
-        networks.apply_gradients(self.critic_optimizer, critic_grads, self.critic.trainable_variables)
 
         if c.normalize_advantages:
             mean, variance = tf.nn.moments(advantages, axes=[0])
@@ -208,6 +206,13 @@ class ActorCritic(Agent):
                 entropy = tf.reduce_mean(gaussian_entropy(log_std))
             actor_loss = -tf.reduce_mean(advantages * log_prob) - c.entropy_coef * entropy
         actor_grads = actor_tape.gradient(actor_loss, self.actor_variables)
+
+        if c.clip_jointly:  # SB3's one optimiser: one norm over both networks' gradients
+            critic_grads = [g * (2.0 * c.value_coef) for g in critic_grads]
+            if c.max_grad_norm:
+                both, _ = tf.clip_by_global_norm(actor_grads + critic_grads, c.max_grad_norm)
+                actor_grads, critic_grads = both[: len(actor_grads)], both[len(actor_grads) :]
+        networks.apply_gradients(self.critic_optimizer, critic_grads, self.critic.trainable_variables)
         networks.apply_gradients(self.actor_optimizer, actor_grads, self.actor_variables)
 
         return {

@@ -32,10 +32,22 @@ class ActorCriticConfig:
     """Units of each hidden layer, actor and critic alike."""
     activation: str = "tanh"
     """Activation of the hidden layers (a Keras activation name)."""
+    ortho_init: bool = True
+    """Orthogonal initial weights (gain sqrt 2, 0.01 for the policy's head, 1 for the value's), zero biases,
+    as SB3's default; False: PyTorch's default Linear init, as SB3 with ortho_init=False."""
     optimizer: Literal["rmsprop", "adam"] = "rmsprop"
     """Both networks' optimiser: RMSprop (rho 0.99, eps 1e-5, as A2C's paper and SB3) or Adam (eps 1e-5)."""
+    optimizer_epsilon: float = 1e-5
+    """The optimisers' epsilon. Keras' RMSprop adds it inside the square root (sqrt(v + eps)), PyTorch's
+    outside (sqrt(v) + eps): SB3's RMSprop eps of 1e-5 is about 1e-10 here. Adam adds it outside in both."""
     max_grad_norm: float = 0.5
     """Each network's gradient is clipped to this global norm; 0 turns clipping off."""
+    clip_jointly: bool = False
+    """Clip the actor's and the critic's gradients by one global norm over both, as SB3's single optimiser
+    does: a large critic gradient then shrinks the actor's step too. False: each network clips its own."""
+    value_coef: float = 0.5
+    """With clip_jointly: the critic's gradient is scaled by 2 * value_coef, as SB3's vf_coef weights its
+    value loss (SB3's is the mean squared error, ours half of it): 0.5 leaves it as it is."""
     critic_loss: Literal["mse", "huber"] = "mse"
     """The critic's loss of delta: squared error / 2, or Huber (delta 1)."""
     normalize_advantages: bool = False
@@ -66,6 +78,7 @@ class ActorCriticConfig:
         cfg.non_negative(name, learning_rate_decay_steps=self.learning_rate_decay_steps)
         cfg.positive(name, n_envs=self.n_envs, n_steps=self.n_steps)
         cfg.non_negative(name, entropy_coef=self.entropy_coef, max_grad_norm=self.max_grad_norm)
+        cfg.positive(name, optimizer_epsilon=self.optimizer_epsilon, value_coef=self.value_coef)
         if self.sde_sample_freq == 0 or self.sde_sample_freq < -1:
             raise ValueError(f"{name}: sde_sample_freq must be -1 or > 0, got {self.sde_sample_freq}")
         cfg.layer_sizes(name, self.hidden)

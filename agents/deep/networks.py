@@ -55,23 +55,36 @@ def dense(
     gain: float | None = None,
     name: str | None = None,
     dtype: str | None = None,
+    fan_in: int | None = None,
 ) -> Any:
     """A Dense layer with its own initialiser instance: orthogonal with `gain`, or Keras' default.
 
     A Keras 3 initialiser instance without a seed repeats its values, so sharing one between layers of the
     same shape would start them identical; a fresh instance per layer draws its own seed. `dtype` is a
-    Keras dtype policy such as "mixed_bfloat16" (None: the global one, float32).
+    Keras dtype policy such as "mixed_bfloat16" (None: the global one, float32). `fan_in` (the layer's input
+    width) asks for PyTorch's default instead, weights and biases uniform in +-1/sqrt(fan_in): SB3's layers
+    with ortho_init=False; `gain` is then unused.
     """
-    init = "glorot_uniform" if gain is None else keras.initializers.Orthogonal(gain=gain)
-    return keras.layers.Dense(units, activation=activation, kernel_initializer=init, name=name, dtype=dtype)
+    init, bias = "glorot_uniform" if gain is None else keras.initializers.Orthogonal(gain=gain), "zeros"
+    if fan_in is not None:
+        bound = 1.0 / np.sqrt(fan_in)
+        init, bias = (keras.initializers.RandomUniform(-bound, bound) for _ in range(2))
+    return keras.layers.Dense(
+        units, activation, kernel_initializer=init, bias_initializer=bias, name=name, dtype=dtype
+    )
 
 
 def mlp(
-    x: keras.KerasTensor, hidden: tuple[int, ...], activation: Any, gain: float | None = None
+    x: keras.KerasTensor,
+    hidden: tuple[int, ...],
+    activation: Any,
+    gain: float | None = None,
+    torch_init: bool = False,
 ) -> keras.KerasTensor:
-    """Hidden layers `hidden_0`, `hidden_1`, ... of the given sizes and activation."""
+    """Hidden layers `hidden_0`, `hidden_1`, ... of the given sizes and activation (`dense` for the rest)."""
     for i, units in enumerate(hidden):
-        x = dense(units, activation, gain, name=f"hidden_{i}")(x)
+        fan_in = int(x.shape[-1]) if torch_init else None
+        x = dense(units, activation, gain, name=f"hidden_{i}", fan_in=fan_in)(x)
     return x
 
 
