@@ -343,7 +343,7 @@ def test_train_py_trains_resumes_and_evaluates_td3(tmp_path):
     runs = [
         [*first, "--out", folder, "--no-progress"],
         [train, "--resume", folder, "--timesteps", "200", "--episodes", "2", "--json", "--no-progress"],
-        [train, "--evaluate", str(tmp_path / "run"), "--episodes", "2", "--json"],
+        [train, "--evaluate", folder, "--episodes", "2", "--json"],
     ]
     results = []
     for args in runs:
