@@ -1,4 +1,4 @@
-"""ActorCritic options that make it step as SB3's A2C does: joint clipping, RMSprop's epsilon, torch init."""
+"""Options that make our agents step as SB3 does: joint clipping, RMSprop's epsilon, torch init (A2C, DQN)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from agents.deep.actor_critic import ActorCritic
+from agents.deep.dqn import DQN
 
 CLIP = 1e-3
 
@@ -63,19 +64,24 @@ def test_optimizer_epsilon_reaches_both_optimisers_and_bad_values_are_refused():
             ActorCritic("CartPole-v1", **{name: 0.0})
 
 
+def assert_torch_init(model: keras.Model, fan_ins: list[int]) -> None:
+    """Every Dense layer's kernel and bias uniform in +-1/sqrt(fan_in), PyTorch's default Linear init."""
+    dense = [layer for layer in model.layers if isinstance(layer, keras.layers.Dense)]
+    assert [layer.kernel.shape[0] for layer in dense] == fan_ins
+    for layer in dense:
+        bound = 1 / np.sqrt(layer.kernel.shape[0])
+        for w in (layer.kernel.numpy(), layer.bias.numpy()):
+            assert np.abs(w).max() <= bound and np.any(w)
+            if w.size >= 64:  # uniform in +-bound, not squeezed inside it
+                assert np.abs(w).max() > 0.8 * bound
+        if layer.kernel.shape[1] == 64:  # uniform: a standard deviation of bound / sqrt(3)
+            np.testing.assert_allclose(layer.kernel.numpy().std(), bound / np.sqrt(3), rtol=0.2)
+
+
 def test_torch_init_draws_weights_and_biases_within_one_over_root_fan_in(tmp_path):
     agent = ActorCritic("Pendulum-v1", seed=0, ortho_init=False, hidden=(64, 64))
     for model in (agent.actor, agent.critic):
-        dense = [layer for layer in model.layers if isinstance(layer, keras.layers.Dense)]
-        assert [layer.kernel.shape[0] for layer in dense] == [3, 64, 64]
-        for layer in dense:
-            bound = 1 / np.sqrt(layer.kernel.shape[0])
-            for w in (layer.kernel.numpy(), layer.bias.numpy()):
-                assert np.abs(w).max() <= bound and np.any(w)
-                if w.size >= 64:  # uniform in +-bound, not squeezed inside it
-                    assert np.abs(w).max() > 0.8 * bound
-            if layer.kernel.shape[1] == 64:  # uniform: a standard deviation of bound / sqrt(3)
-                np.testing.assert_allclose(layer.kernel.numpy().std(), bound / np.sqrt(3), rtol=0.2)
+        assert_torch_init(model, [3, 64, 64])
     # a fresh initialiser per layer: two layers of one shape start apart
     assert not np.array_equal(
         agent.actor.get_layer("hidden_1").kernel, agent.critic.get_layer("hidden_1").kernel
@@ -87,3 +93,15 @@ def test_torch_init_draws_weights_and_biases_within_one_over_root_fan_in(tmp_pat
     plain = keras.saving.load_model(tmp_path / "agent" / "actor.keras")  # safe mode: built-in initialisers
     obs = np.random.default_rng(0).uniform(-1, 1, (8, 3)).astype(np.float32)
     np.testing.assert_allclose(plain.predict(obs, verbose=0), agent.actor.predict(obs, verbose=0), rtol=1e-6)
+
+
+def test_dqn_torch_init_starts_as_sb3_dqn_and_its_save_loads_in_safe_mode(tmp_path):
+    agent = DQN("MountainCar-v0", seed=0, torch_init=True, hidden=(64, 64), learning_starts=0)
+    assert_torch_init(agent.q_network, [2, 64, 64])
+    glorot = DQN("MountainCar-v0", seed=0, hidden=(64, 64))
+    assert not np.any(glorot.q_network.get_layer("hidden_0").bias.numpy())
+    agent.learn(64)
+    agent.save(tmp_path / "agent")
+    plain = keras.saving.load_model(tmp_path / "agent" / "q_network.keras")
+    obs = np.random.default_rng(0).uniform(-1, 0.5, (8, 2)).astype(np.float32)
+    np.testing.assert_allclose(plain.predict(obs, verbose=0), agent.q_values(obs), rtol=1e-6)

@@ -57,6 +57,9 @@ class DQNConfig:
     """Units of the hidden layers of build_q_network's MLP."""
     activation: str = "relu"
     """Activation of the hidden layers."""
+    torch_init: bool = False
+    """PyTorch's default Linear init (weights and biases uniform in +-1/sqrt(fan_in)), as SB3's DQN starts;
+    False: Keras' default (Glorot uniform, zero biases)."""
     max_grad_norm: float | None = 10.0
     """Clip the global gradient norm to this; None does not clip."""
 
@@ -135,8 +138,11 @@ class DQN(OffPolicyAgent):
     def build_q_network(self) -> keras.Model:
         """Raw observations in, Q(s, .) out: an MLP with a linear head, one output per action."""
         inputs, x = networks.observation_input(self.observation_space)
-        x = networks.mlp(x, self.config.hidden, self.config.activation)
-        return keras.Model(inputs, networks.dense(self.n_actions, name="q_values")(x), name="q_network")
+        c = self.config
+        x = networks.mlp(x, c.hidden, c.activation, torch_init=c.torch_init)
+        fan_in = int(x.shape[-1]) if c.torch_init else None
+        q_values = networks.dense(self.n_actions, name="q_values", fan_in=fan_in)(x)
+        return keras.Model(inputs, q_values, name="q_network")
 
     def _check_networks(self) -> None:
         shape = tuple(self.q_network.outputs[0].shape)
