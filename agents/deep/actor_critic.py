@@ -74,19 +74,17 @@ class ActorCritic(Agent):
         x = networks.mlp(x, c.hidden, c.activation, gain=np.sqrt(2.0), torch_init=not c.ortho_init)
         n_out = int(self.action_space.n) if self.discrete_actions else int(self.action_space.shape[0])
         # A small last layer: the first policy is near-uniform (or its mean near zero).
-        fan_in = None if c.ortho_init else int(x.shape[-1])
-        out = networks.dense(
-            n_out, gain=0.01, name="logits" if self.discrete_actions else "mean", fan_in=fan_in
-        )
-        return keras.Model(inputs, out(x), name="actor")
+        name = "logits" if self.discrete_actions else "mean"
+        out = networks.dense_on(x, n_out, gain=0.01, name=name, torch_init=not c.ortho_init)
+        return keras.Model(inputs, out, name="actor")
 
     def build_critic(self) -> keras.Model:
         """Raw observations -> V(s), shape (batch, 1)."""
         c = self.config
         inputs, x = self.observation_input()
         x = networks.mlp(x, c.hidden, c.activation, gain=np.sqrt(2.0), torch_init=not c.ortho_init)
-        value = networks.dense(1, gain=1.0, name="value", fan_in=None if c.ortho_init else int(x.shape[-1]))
-        return keras.Model(inputs, value(x), name="critic")
+        value = networks.dense_on(x, 1, gain=1.0, name="value", torch_init=not c.ortho_init)
+        return keras.Model(inputs, value, name="critic")
 
     def _setup(self) -> None:
         networks.seed_everything(self.seed)

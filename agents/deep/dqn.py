@@ -140,8 +140,7 @@ class DQN(OffPolicyAgent):
         inputs, x = networks.observation_input(self.observation_space)
         c = self.config
         x = networks.mlp(x, c.hidden, c.activation, torch_init=c.torch_init)
-        fan_in = int(x.shape[-1]) if c.torch_init else None
-        q_values = networks.dense(self.n_actions, name="q_values", fan_in=fan_in)(x)
+        q_values = networks.dense_on(x, self.n_actions, name="q_values", torch_init=c.torch_init)
         return keras.Model(inputs, q_values, name="q_network")
 
     def _check_networks(self) -> None:

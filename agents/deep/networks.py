@@ -74,6 +74,19 @@ def dense(
     )
 
 
+def dense_on(
+    x: keras.KerasTensor,
+    units: int,
+    activation: Any = None,
+    gain: float | None = None,
+    name: str | None = None,
+    torch_init: bool = False,
+) -> keras.KerasTensor:
+    """`dense` applied to `x`. With `torch_init`: PyTorch's default init, its fan-in read off x, no `gain`."""
+    fan_in = int(x.shape[-1]) if torch_init else None
+    return dense(units, activation, gain, name=name, fan_in=fan_in)(x)
+
+
 def mlp(
     x: keras.KerasTensor,
     hidden: tuple[int, ...],
@@ -83,8 +96,7 @@ def mlp(
 ) -> keras.KerasTensor:
     """Hidden layers `hidden_0`, `hidden_1`, ... of the given sizes and activation (`dense` for the rest)."""
     for i, units in enumerate(hidden):
-        fan_in = int(x.shape[-1]) if torch_init else None
-        x = dense(units, activation, gain, name=f"hidden_{i}", fan_in=fan_in)(x)
+        x = dense_on(x, units, activation, gain, name=f"hidden_{i}", torch_init=torch_init)
     return x
 
 
