@@ -1,4 +1,6 @@
-"""networks.apply_gradients: plain Adam through TF's fused kernel must step exactly like Keras' Adam."""
+"""The update graph's speed-ups compute exactly what they replace: plain Adam through TF's fused kernel
+steps like Keras' Adam (networks.apply_gradients), and the one-hot `networks.select` gives gather's values
+and gradients bit for bit."""
 
 from __future__ import annotations
 
@@ -57,3 +59,25 @@ def test_the_fused_step_equals_keras_own(make) -> None:
     for a, b in zip(keras_way, fused_way, strict=True):  # to float32 rounding (the kernel's order of ops)
         np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-5 * max(1.0, float(np.abs(a).max())))
     assert not np.allclose(keras_way[0], run(make(), fused=True, steps=0)[0])  # the steps moved the weights
+
+
+def test_select_gives_gathers_values_and_gradients_bit_for_bit():
+    rng = np.random.default_rng(3)
+    values = tf.constant(rng.normal(scale=50.0, size=(64, 5)).astype(np.float32))
+    indices = tf.constant(rng.integers(0, 5, size=64))
+    weights = tf.constant(rng.normal(size=64).astype(np.float32))
+
+    @tf.function(autograph=False)
+    def both(x: tf.Tensor) -> list[tf.Tensor]:
+        with tf.GradientTape(persistent=True) as tape:
+            tape.watch(x)
+            picked = networks.select(tf.nn.log_softmax(x), indices)
+            gathered = tf.gather(tf.nn.log_softmax(x), indices, batch_dims=1)
+            loss_picked, loss_gathered = (tf.reduce_sum(weights * v) for v in (picked, gathered))
+        return [picked, gathered, tape.gradient(loss_picked, x), tape.gradient(loss_gathered, x)]
+
+    picked, gathered, grad_picked, grad_gathered = (t.numpy() for t in both(values))
+    assert picked.shape == (64,)
+    np.testing.assert_array_equal(picked, gathered)
+    np.testing.assert_array_equal(grad_picked, grad_gathered)
+    assert np.count_nonzero(grad_picked) > 64  # log_softmax spreads it over every logit of a row

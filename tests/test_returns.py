@@ -84,7 +84,7 @@ def test_the_same_functions_run_in_a_traced_graph():
 
     @tf.function
     def graph(*arrays):
-        return gae_advantages(*arrays, 0.95, 0.8, stack=tf.stack)
+        return gae_advantages(*arrays, 0.95, 0.8, stack=tf.stack, unstack=tf.unstack)
 
     expected = gae_advantages(*rollout, 0.95, 0.8)
     tensors = [tf.constant(x, tf.float32) for x in rollout]

@@ -158,10 +158,10 @@ class ActorCritic(Agent):
             fraction = 1.0 - (1.0 - c.learning_rate_final_fraction) * progress
             self.actor_optimizer.learning_rate.assign(c.actor_learning_rate * fraction)
             self.critic_optimizer.learning_rate.assign(c.critic_learning_rate * fraction)
-        grid = tf.shape(rewards)
-        flat_obs = tf.reshape(obs, tf.concat([[-1], tf.shape(obs)[2:]], 0))
-        flat_next_obs = tf.reshape(next_obs, tf.shape(flat_obs))
-        flat_actions = tf.reshape(actions, tf.concat([[-1], tf.shape(actions)[2:]], 0))
+        grid = rewards.shape  # static: the signature fixes every shape, so no shape ops are traced
+        flat_obs = tf.reshape(obs, (-1, *obs.shape[2:]))
+        flat_next_obs = tf.reshape(next_obs, flat_obs.shape)
+        flat_actions = tf.reshape(actions, (-1, *actions.shape[2:]))
 
         with tf.GradientTape() as critic_tape:
             # One critic call on both halves: the graph's op count, not its arithmetic, is an update's cost.
@@ -176,6 +176,7 @@ class ActorCritic(Agent):
                 c.gamma,
                 c.gae_lambda,
                 stack=tf.stack,
+                unstack=tf.unstack,
             )
             advantages = tf.reshape(advantages, [-1])
             returns = advantages + tf.stop_gradient(value)

@@ -182,7 +182,7 @@ class DQN(OffPolicyAgent):
             next_q_online = online(next_obs[i], training=False) if c.double else None
             y = dqn_targets(rewards[i], terminated[i], next_q_target, next_q_online, gamma=c.gamma)
             with tf.GradientTape() as tape:
-                q_taken = tf.gather(online(obs[i], training=True), actions[i], axis=1, batch_dims=1)
+                q_taken = networks.select(online(obs[i], training=True), actions[i])
                 loss = huber(tf.stop_gradient(y), q_taken)
             grads = tape.gradient(loss, online.trainable_variables)
             networks.apply_gradients(optimizer, grads, online.trainable_variables)

@@ -6,6 +6,7 @@ Every model here is made of built-in Keras layers only, so a saved `.keras` file
 
 from __future__ import annotations
 
+import math
 import os
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow loads: silence its start-up chatter
@@ -225,8 +226,20 @@ def polyak_update(source: list[Any], target: list[Any], tau: float) -> None:
         t.assign(s if tau == 1.0 else tau * s + (1.0 - tau) * t)
 
 
+def select(values: tf.Tensor, indices: tf.Tensor) -> tf.Tensor:
+    """values[i, indices[i]] for every row i: Q(s, a) of the actions taken, log pi(a|s).
+
+    A one-hot mask, not `tf.gather(..., batch_dims=1)`: the same numbers (adding zeros is exact) and the
+    same gradient, but gather's gradient took about 0.1 s of tracing the ActorCritic's first update on
+    CartPole (0.51 against 0.38 s for the first learn() with this and `gae_advantages(unstack=)`).
+    """
+    mask = tf.one_hot(indices, int(values.shape[-1]), dtype=values.dtype)
+    return tf.reduce_sum(mask * values, axis=-1)
+
+
 def check_finite(step: int, **values: tf.Tensor | np.ndarray | float) -> None:
     """Stop training on a non-finite loss, gradient norm or weight, naming the step and the quantity."""
     for name, value in values.items():
-        if not np.all(np.isfinite(np.asarray(value))):
+        finite = math.isfinite(value) if isinstance(value, float) else np.all(np.isfinite(np.asarray(value)))
+        if not finite:
             raise FloatingPointError(f"non-finite {name} at step {step}: training stopped")

@@ -11,6 +11,8 @@ import math
 import numpy as np
 import tensorflow as tf
 
+from agents.deep.networks import select
+
 LOG_2PI = math.log(2.0 * math.pi)
 
 # ---- policy math inside the graph -----------------------------------------------------------------------
@@ -18,8 +20,7 @@ LOG_2PI = math.log(2.0 * math.pi)
 
 def categorical_log_prob(logits: tf.Tensor, actions: tf.Tensor) -> tf.Tensor:
     """log pi(a|s) of a softmax (Gibbs) policy."""
-    log_probs = tf.nn.log_softmax(logits)
-    return tf.gather(log_probs, actions, batch_dims=1)
+    return select(tf.nn.log_softmax(logits), actions)
 
 
 def categorical_entropy(logits: tf.Tensor) -> tf.Tensor:

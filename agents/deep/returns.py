@@ -5,7 +5,8 @@ Every transition carries its own next value, V(s') of the observation the env re
 with the first state of the next. The chain of a return is cut wherever an episode ended (`done`), and
 V(s') is dropped only on termination: a truncated episode still bootstraps from its true final state.
 
-The arithmetic works alike on numpy arrays and TensorFlow tensors; pass `stack=tf.stack` inside a graph.
+The arithmetic works alike on numpy arrays and TensorFlow tensors; pass `stack=tf.stack` (and to
+`gae_advantages` `unstack=tf.unstack`) inside a graph.
 """
 
 from __future__ import annotations
@@ -30,18 +31,21 @@ def gae_advantages(
     gamma: float,
     lam: float,
     stack: Callable[[list[Any]], Any] = np.stack,
+    unstack: Callable[[Any], list[Any]] = list,
 ) -> Any:
     """Generalised advantage estimates A_t = delta_t + gamma lam (1 - done_t) A_{t+1} (Schulman et al. 2016).
 
     lam = 0 gives the one-step TD error; lam = 1 gives the n-step return minus V(s_t), bootstrapped from
-    V(s') at the end of the rollout and at truncations. `done` is terminated or truncated.
+    V(s') at the end of the rollout and at truncations. `done` is terminated or truncated. In a graph pass
+    `unstack=tf.unstack` too: one op for all rows, where indexing row by row traces a slice each.
     """
-    deltas = td_errors(rewards, values, next_values, terminated, gamma)
-    n_steps = len(deltas) if isinstance(deltas, np.ndarray) else int(deltas.shape[0])
+    deltas = unstack(td_errors(rewards, values, next_values, terminated, gamma))
+    not_done = unstack(1.0 - done)
+    n_steps = len(deltas)
     advantages: list[Any] = [None] * n_steps
     running = 0.0 * deltas[-1]
     for t in reversed(range(n_steps)):
-        running = deltas[t] + gamma * lam * (1.0 - done[t]) * running
+        running = deltas[t] + gamma * lam * not_done[t] * running
         advantages[t] = running
     return stack(advantages)
 
