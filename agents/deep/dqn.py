@@ -105,7 +105,7 @@ def dqn_targets(
         next_value = tf.reduce_max(next_q_target, axis=1)
     else:
         next_actions = tf.argmax(next_q_online, axis=1, output_type=tf.int32)
-        next_value = tf.gather(next_q_target, next_actions, axis=1, batch_dims=1)
+        next_value = networks.select(next_q_target, next_actions)
     return rewards + gamma * (1.0 - terminated) * next_value
 
 

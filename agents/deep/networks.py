@@ -227,7 +227,7 @@ def polyak_update(source: list[Any], target: list[Any], tau: float) -> None:
 
 
 def select(values: tf.Tensor, indices: tf.Tensor) -> tf.Tensor:
-    """values[i, indices[i]] for every row i: Q(s, a) of the actions taken, log pi(a|s).
+    """values[i, indices[i]] for every row i: Q(s, a) of the actions taken or of Double DQN's a*, log pi(a|s).
 
     A one-hot mask, not `tf.gather(..., batch_dims=1)`: the same numbers (adding zeros is exact) and the
     same gradient, but gather's gradient took about 0.1 s of tracing the ActorCritic's first update on
