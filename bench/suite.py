@@ -1,7 +1,7 @@
 """Ours against SB3 with rl-zoo3's hyperparameters on classic control and Box2D (issues 14 and 15).
 
     python bench/suite.py [--rows ac-acrobot,dqn-lunar|all|default] [--seeds 1000-1002] [--parallel 1]
-                          [--resume] [--out bench/suite.md] [--quick] [--steps N] [--list]
+                          [--resume] [--out bench/suite.md] [--quick] [--steps N] [--list] [--sides ours,sb3]
 
 Every row trains ours (`make_agent(agent, env, seed=s).learn(budget)`: the preset) and SB3's algorithm with
 rl-zoo3's hyperparameters (bench/zoo.py) for the row's budget on every report seed, each training in its own
@@ -13,7 +13,8 @@ target is met: our mean >= the target, no seed failed to learn (a return below h
 policy's to rl-zoo3's score, or a failed measurement), and our median seconds <= the allowed share of SB3's.
 A killed, crashed or timed-out measurement stays in the table as failed. Raw results: bench/out/suite.json
 (with --quick: suite_quick.*), rewritten after every measurement; `--resume` keeps its finished
-measurements and runs the rest.
+measurements and runs the rest. `--sides ours` (or `sb3`) runs one side only, for rows whose other side
+costs hours; the table then says the other side was not measured, and no such row is met.
 """
 
 from __future__ import annotations
@@ -27,72 +28,11 @@ from typing import Any
 
 import common
 import workers
-import zoo
+from suite_rows import ROWS, Row, pick_rows
 
 WORKER = Path(workers.__file__).resolve()
 EVAL_SEED, EPISODES = 10_000, 20
-
-
-@dataclasses.dataclass(frozen=True)
-class Row:
-    id: str
-    agent: str  # ours, a make_agent name
-    algo: str  # SB3's, a zoo.HYPERPARAMS key
-    env: str
-    budget: int
-    target: float  # our mean return must reach it
-    seconds_share: float = 1.0  # our median seconds <= this x SB3's
-    issue: int = 15
-    default: bool = True
-    defaults: bool = False
-    """Both sides with their library's defaults (ours: no preset; SB3: its defaults, one env): the target is
-    then SB3's own mean, the issue-13 check that our defaults are no worse than SB3's."""
-
-    @property
-    def score(self) -> float:
-        return zoo.SCORES[(self.algo, self.env)]
-
-
-ROWS = [
-    Row("ac-acrobot", "actor-critic", "a2c", "Acrobot-v1", 500_000, -83.4),
-    Row("ac-lunar", "actor-critic", "a2c", "LunarLander-v3", 200_000, 155.8),
-    Row("ac-mountaincar", "actor-critic", "a2c", "MountainCar-v0", 1_000_000, -111.3),
-    Row("ac-pendulum", "actor-critic", "a2c", "Pendulum-v1", 1_000_000, -163.0),
-    Row("ac-mcc", "actor-critic", "a2c", "MountainCarContinuous-v0", 100_000, 91.2),
-    Row("dqn-acrobot", "dqn", "dqn", "Acrobot-v1", 100_000, -76.6),
-    Row("dqn-lunar", "dqn", "dqn", "LunarLander-v3", 100_000, 154.4),
-    Row("dqn-mountaincar", "dqn", "dqn", "MountainCar-v0", 120_000, -100.8),
-    Row("td3-pendulum", "td3", "td3", "Pendulum-v1", 20_000, -152.0, 0.5, 14),
-    Row("ddpg-pendulum", "ddpg", "ddpg", "Pendulum-v1", 20_000, -152.0, 0.5, 14),
-    Row("td3-lunarcont", "td3", "td3", "LunarLanderContinuous-v3", 300_000, 207.0, 0.5, 14),
-    Row("td3-mcc", "td3", "td3", "MountainCarContinuous-v0", 300_000, 93.5, 0.5, 14),
-    # not asked for by an issue; run them with --rows
-    Row("ddpg-lunarcont", "ddpg", "ddpg", "LunarLanderContinuous-v3", 300_000, 230.2, 0.5, 14, False),
-    Row("ddpg-mcc", "ddpg", "ddpg", "MountainCarContinuous-v0", 300_000, 93.5, 0.5, 14, False),
-    # issue 13: the defaults (no preset) no worse than SB3's defaults on Acrobot (rl-zoo3's budgets)
-    Row(
-        "ac-acrobot-defaults",
-        "actor-critic",
-        "a2c",
-        "Acrobot-v1",
-        500_000,
-        float("nan"),
-        1.0,
-        13,
-        defaults=True,
-    ),
-    Row("dqn-acrobot-defaults", "dqn", "dqn", "Acrobot-v1", 100_000, float("nan"), 1.0, 13, defaults=True),
-]
-BY_ID = {row.id: row for row in ROWS}
-
-
-def pick_rows(text: str) -> list[Row]:
-    if text in ("default", "all"):
-        return [row for row in ROWS if row.default or text == "all"]
-    unknown = [r for r in text.split(",") if r not in BY_ID]
-    if unknown:
-        common.fail(f"unknown row(s) {', '.join(unknown)}; choose from {', '.join(BY_ID)} (or all, default)")
-    return [BY_ID[r] for r in text.split(",")]
+SIDES = ("ours", "sb3")
 
 
 def key(result: dict[str, Any]) -> tuple:
@@ -123,13 +63,14 @@ def learned_bar(row: Row, random: dict[str, float]) -> float:
     return (random[row.env] + row.score) / 2
 
 
-def plan(rows: list[Row], seeds: list[int], episodes: int, timeout: float | None) -> list[dict[str, Any]]:
+def plan(rows: list[Row], seeds: list[int], episodes: int, timeout: float | None,
+         sides: tuple[str, ...] = SIDES) -> list[dict[str, Any]]:  # fmt: skip
     """One job per (row, seed, side), ours then SB3's for each seed."""
     jobs = []
     for row in rows:
         steps = row.budget
         for seed in seeds:
-            for side in ("ours", "sb3"):
+            for side in sides:
                 task = dict(
                     row=row.id, side=side, seed=seed, env=row.env, budget=steps, episodes=episodes,
                     eval_seed=EVAL_SEED, threads=1,
@@ -158,7 +99,7 @@ def missing_agents(rows: list[Row]) -> dict[str, str]:
 def run(args: argparse.Namespace, raw_path: Path) -> dict[str, Any]:
     rows = [dataclasses.replace(row, budget=args.steps or row.budget) for row in pick_rows(args.rows)]
     seeds = args.seeds
-    jobs = plan(rows, seeds, args.episodes, args.timeout)
+    jobs = plan(rows, seeds, args.episodes, args.timeout, args.sides)
     wanted = {key(j["task"]) for j in jobs}
     previous = common.load_json(raw_path) if args.resume and raw_path.is_file() else None
     kept = [
@@ -207,14 +148,16 @@ def run(args: argparse.Namespace, raw_path: Path) -> dict[str, Any]:
 # ---- the table -----------------------------------------------------------------------------------------
 
 
-def side_cells(runs: list[dict[str, Any]], seeds: list[int], bar: float) -> tuple[list[str], dict[str, Any]]:
+def side_cells(
+    runs: list[dict[str, Any]], seeds: list[int], bar: float, unrun: str = "not run"
+) -> tuple[list[str], dict[str, Any]]:
     """mean, IQM [CI], min-max, learned k/n, steps, seconds of one side of a row; and its summary."""
     from experiment.stats import aggregate
 
     ok = [r for r in runs if "error" not in r and "skipped" not in r]
     failed = [r for r in runs if "error" in r]
     if not ok:
-        why = runs[0].get("skipped") or runs[0].get("error", "not run") if runs else "not run"
+        why = runs[0].get("skipped") or runs[0].get("error", "not run") if runs else unrun
         learned = f"0/{len(seeds)}" + (f" ({len(failed)} failed)" if failed else "")
         return [f"not measured: {why}", "", "", learned, "", ""], {"n_ok": 0, "failed": len(failed)}
     stats = aggregate([r["final_mean"] for r in ok])
@@ -289,10 +232,12 @@ def markdown(results: dict[str, Any]) -> str:
         row = _row(spec)
         bar = learned_bar(row, results["random"])
         cells, summary = {}, {}
-        for side in ("ours", "sb3"):
+        for side in SIDES:
             runs = sorted((r for r in results["results"] if r["row"] == row.id and r["side"] == side),
                           key=lambda r: r["seed"])  # fmt: skip
-            cells[side], summary[side] = side_cells(runs, seeds, bar)
+            sides = results["args"].get("sides", SIDES)
+            unrun = "not run" if side in sides else f"not run (--sides {','.join(sides)})"
+            cells[side], summary[side] = side_cells(runs, seeds, bar, unrun)
             details.append(f"- {row.id} {side}: " + ", ".join(_per_seed(r) for r in runs))
         bound = "SB3's mean with its defaults" if row.defaults else f"{row.target:g}"
         target = f"{verdict(row, summary['ours'], summary['sb3'], len(seeds))} (mean >= {bound})"
@@ -331,6 +276,7 @@ def main() -> None:
     parser.add_argument("--rows", default="default", help="row ids, comma-separated, or all / default")
     parser.add_argument("--seeds", default="1000-1002", help="report seeds (>= 1000), e.g. 1000-1004")
     parser.add_argument("--parallel", type=int, default=1, choices=(1, 2), help="measurements at once")
+    parser.add_argument("--sides", default="ours,sb3", help="ours,sb3 (default), or one of them alone")
     parser.add_argument("--resume", action="store_true", help="keep the finished measurements of --raw")
     parser.add_argument("--out", type=Path, help="the markdown table (default bench/suite.md)")
     parser.add_argument("--raw", type=Path, help="raw JSON (default bench/out/suite.json)")
@@ -347,6 +293,10 @@ def main() -> None:
             extra = "" if row.default else "  (not in the default set)"
             print(f"{row.id:16} {row.agent:13} {row.env:26} {row.budget:>9,}  rl-zoo3 {row.score:g}{extra}")
         return
+    asked = set(args.sides.split(","))
+    if not asked or not asked <= set(SIDES):
+        parser.error(f"--sides: give ours, sb3 or ours,sb3, not {args.sides!r}")
+    args.sides = tuple(side for side in SIDES if side in asked)
     args.seeds = common.require_seeds(common.parse_seeds(args.seeds), "report")
     if args.quick:
         args.seeds, args.steps, args.episodes = args.seeds[:1], args.steps or 2000, min(args.episodes, 3)

@@ -99,9 +99,7 @@ def test_tabular_agents_never_import_tensorflow() -> None:
 
 
 def test_source_files_read_in_one_sitting() -> None:
-    long = {
-        str(p.relative_to(ROOT)): n
-        for p in sources().values()
-        if (n := len(p.read_text().splitlines())) > MAX_LINES
-    }
+    """The packages, train.py, and the tests and bench scripts too: they are read as often."""
+    files = [*sources().values(), *(ROOT / "tests").rglob("*.py"), *(ROOT / "bench").rglob("*.py")]
+    long = {str(p.relative_to(ROOT)): n for p in files if (n := len(p.read_text().splitlines())) > MAX_LINES}
     assert not long, f"files over {MAX_LINES} lines: {long}"

@@ -1,7 +1,8 @@
 """Deep agents under damage: broken and hostile saves, saves for other envs, NaNs, resuming, and the CLI.
 
 The tabular cases and the SIGKILL-during-save loop are in test_saving.py; this file is about ActorCritic and
-DQN, whose saves hold Keras files, optimiser state and (DQN) a replay buffer.
+DQN, whose saves hold Keras files, optimiser state and (DQN) a replay buffer. What a sound load restores
+(case 5) is in test_load_restores.py.
 """
 
 from __future__ import annotations
@@ -22,22 +23,12 @@ import gymnasium as gym
 import keras
 import numpy as np
 import pytest
+from small_agents import build
 
 from agents import DQN, ActorCritic, load_agent
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN = str(ROOT / "train.py")
-AC = dict(hidden=(16,), n_envs=2, n_steps=5)
-FAST_DQN = dict(hidden=(16,), learning_starts=100, train_freq=10, gradient_steps=2, batch_size=16)
-FAST_DQN.update(buffer_size=1000, target_update_interval=50, epsilon_decay_steps=200)
-
-
-def build(name: str, env: gym.Env | str = "CartPole-v1", seed: int = 0, **extra) -> ActorCritic | DQN:
-    return (
-        ActorCritic(env, seed=seed, **{**AC, **extra})
-        if name == "ActorCritic"
-        else DQN(env, seed=seed, **{**FAST_DQN, **extra})
-    )
 
 
 @pytest.fixture(scope="module")
@@ -201,60 +192,7 @@ def test_a_nan_observation_and_a_nan_reward_of_one_env_step_name_the_same_step()
     assert said == {"reward": "2", "observation": "2"}
 
 
-# ---- 5. what a load restores (the rest is in test_actor_critic.py and test_dqn.py) -----------------------
-
-
-def optimizers(agent: ActorCritic | DQN) -> list[keras.optimizers.Optimizer]:
-    if isinstance(agent, ActorCritic):
-        return [agent.actor_optimizer, agent.critic_optimizer]
-    return [agent.optimizer]
-
-
-def optimizer_state(agent: ActorCritic | DQN) -> list[np.ndarray]:
-    """Every variable of every optimiser: iteration count, learning rate, slots."""
-    return [v.numpy() for optimizer in optimizers(agent) for v in optimizer.variables]
-
-
-def assert_same(a: list[np.ndarray], b: list[np.ndarray]) -> None:
-    assert len(a) == len(b)
-    for x, y in zip(a, b, strict=True):
-        np.testing.assert_array_equal(x, y)
-
-
-@pytest.mark.parametrize(
-    ("agent", "extra", "updates"),
-    [
-        ("ActorCritic", {"normalize_observations": True}, 20),  # 200 steps / (2 envs x 5 steps)
-        ("DQN", {}, 40),  # steps 110, 120, ..., 300: 20 blocks of 2
-    ],
-)
-def test_a_load_restores_optimisers_and_counters(tmp_path, agent: str, extra: dict, updates: int) -> None:
-    learner = build(agent, seed=1, **extra).learn(200 if agent == "ActorCritic" else 300)
-    learner.save(tmp_path / "s")
-    loaded = type(learner).load(tmp_path / "s")
-    models = ("actor", "critic") if agent == "ActorCritic" else ("q_network", "target_q_network")
-    for model in models:
-        assert_same(getattr(loaded, model).get_weights(), getattr(learner, model).get_weights())
-    assert_same(optimizer_state(loaded), optimizer_state(learner))
-    assert [int(o.iterations) for o in optimizers(loaded)] == [updates] * len(optimizers(loaded))
-    assert loaded.num_timesteps == learner.num_timesteps
-    assert loaded.episode_returns == learner.episode_returns and len(loaded.episode_returns) > 3
-    assert loaded.episode_lengths == learner.episode_lengths
-    assert loaded.rng.bit_generator.state == learner.rng.bit_generator.state
-    assert loaded.predict_rng.bit_generator.state == learner.predict_rng.bit_generator.state
-    if agent == "ActorCritic":
-        np.testing.assert_array_equal(loaded.obs_moments.mean, learner.obs_moments.mean)
-        assert loaded.obs_moments.count == learner.obs_moments.count == 200
-    else:
-        assert len(loaded.replay_buffer) == len(learner.replay_buffer) == 300
-    first, second = type(learner).load(tmp_path / "s"), type(learner).load(tmp_path / "s")
-    first.learn(100)
-    second.learn(100)
-    assert_same(optimizer_state(first), optimizer_state(second))
-    assert all(int(o.iterations) > updates for o in optimizers(first))
-
-
-# ---- 6 and 7. train.py: exit status on bad saves and NaNs; a killed run resumed --------------------------
+# ---- 6 and 7. train.py: exit status on bad saves and NaNs; a killed run resumed ----------------------
 
 REGISTER = "gym.register('NaNReward-v0', entry_point=NaNAt, kwargs={'what': 'reward'})\n"
 NAN_ENV = f"import gymnasium as gym\nimport numpy as np\n{inspect.getsource(NaNAt)}{REGISTER}"

@@ -1,0 +1,61 @@
+"""What a deep agent's load restores: networks, optimiser slots and counters, episode history, random
+generators, observation statistics and the replay buffer; two loads of one save then train alike."""
+
+from __future__ import annotations
+
+import keras
+import numpy as np
+import pytest
+from small_agents import build
+
+from agents import DQN, ActorCritic
+
+
+def optimizers(agent: ActorCritic | DQN) -> list[keras.optimizers.Optimizer]:
+    if isinstance(agent, ActorCritic):
+        return [agent.actor_optimizer, agent.critic_optimizer]
+    return [agent.optimizer]
+
+
+def optimizer_state(agent: ActorCritic | DQN) -> list[np.ndarray]:
+    """Every variable of every optimiser: iteration count, learning rate, slots."""
+    return [v.numpy() for optimizer in optimizers(agent) for v in optimizer.variables]
+
+
+def assert_same(a: list[np.ndarray], b: list[np.ndarray]) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize(
+    ("agent", "extra", "updates"),
+    [
+        ("ActorCritic", {"normalize_observations": True}, 20),  # 200 steps / (2 envs x 5 steps)
+        ("DQN", {}, 40),  # steps 110, 120, ..., 300: 20 blocks of 2
+    ],
+)
+def test_a_load_restores_optimisers_and_counters(tmp_path, agent: str, extra: dict, updates: int) -> None:
+    learner = build(agent, seed=1, **extra).learn(200 if agent == "ActorCritic" else 300)
+    learner.save(tmp_path / "s")
+    loaded = type(learner).load(tmp_path / "s")
+    models = ("actor", "critic") if agent == "ActorCritic" else ("q_network", "target_q_network")
+    for model in models:
+        assert_same(getattr(loaded, model).get_weights(), getattr(learner, model).get_weights())
+    assert_same(optimizer_state(loaded), optimizer_state(learner))
+    assert [int(o.iterations) for o in optimizers(loaded)] == [updates] * len(optimizers(loaded))
+    assert loaded.num_timesteps == learner.num_timesteps
+    assert loaded.episode_returns == learner.episode_returns and len(loaded.episode_returns) > 3
+    assert loaded.episode_lengths == learner.episode_lengths
+    assert loaded.rng.bit_generator.state == learner.rng.bit_generator.state
+    assert loaded.predict_rng.bit_generator.state == learner.predict_rng.bit_generator.state
+    if agent == "ActorCritic":
+        np.testing.assert_array_equal(loaded.obs_moments.mean, learner.obs_moments.mean)
+        assert loaded.obs_moments.count == learner.obs_moments.count == 200
+    else:
+        assert len(loaded.replay_buffer) == len(learner.replay_buffer) == 300
+    first, second = type(learner).load(tmp_path / "s"), type(learner).load(tmp_path / "s")
+    first.learn(100)
+    second.learn(100)
+    assert_same(optimizer_state(first), optimizer_state(second))
+    assert all(int(o.iterations) > updates for o in optimizers(first))
