@@ -228,6 +228,7 @@ def markdown(results: dict[str, Any]) -> str:
     headers = ["row", "budget", "rl-zoo3", "side", "mean", "IQM [95% CI]", "min to max", "learned",
                "steps", "seconds", "target"]  # fmt: skip
     table, details = [], []
+    sides = results["args"].get("sides", SIDES)
     for spec in results["rows"]:
         row = _row(spec)
         bar = learned_bar(row, results["random"])
@@ -235,7 +236,6 @@ def markdown(results: dict[str, Any]) -> str:
         for side in SIDES:
             runs = sorted((r for r in results["results"] if r["row"] == row.id and r["side"] == side),
                           key=lambda r: r["seed"])  # fmt: skip
-            sides = results["args"].get("sides", SIDES)
             unrun = "not run" if side in sides else f"not run (--sides {','.join(sides)})"
             cells[side], summary[side] = side_cells(runs, seeds, bar, unrun)
             details.append(f"- {row.id} {side}: " + ", ".join(_per_seed(r) for r in runs))
@@ -294,7 +294,7 @@ def main() -> None:
             print(f"{row.id:16} {row.agent:13} {row.env:26} {row.budget:>9,}  rl-zoo3 {row.score:g}{extra}")
         return
     asked = set(args.sides.split(","))
-    if not asked or not asked <= set(SIDES):
+    if not asked <= set(SIDES):
         parser.error(f"--sides: give ours, sb3 or ours,sb3, not {args.sides!r}")
     args.sides = tuple(side for side in SIDES if side in asked)
     args.seeds = common.require_seeds(common.parse_seeds(args.seeds), "report")
