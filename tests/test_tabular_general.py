@@ -24,24 +24,11 @@ CONFIGS = [
     ("tabular-actor-critic", {"credit": "plain"}),
     ("tabular-actor-critic", {"credit": "inverse"}),
 ]
-AC_MISSES = {("plain", 1013)}
-"""(credit, map seed) where the actor-critic preset misses the exact optimum (1013, 8x6: greedy 72.01 vs V*
-79.07): a known shortfall stated in the issue-13 note, kept visible here rather than tuned away."""
-
-
 CASES = [
-    pytest.param(
-        name,
-        overrides,
-        seed,
-        size,
-        marks=[pytest.mark.xfail(strict=True, reason="AC_MISSES")]
-        if (overrides.get("credit"), seed) in AC_MISSES
-        else [],
-    )
-    for name, overrides in CONFIGS
-    for seed, size in REPORT_MAPS
+    pytest.param(name, overrides, seed, size) for name, overrides in CONFIGS for seed, size in REPORT_MAPS
 ]
+"""Every configuration on every map: the actor-critic's preset missed 1013 with plain credit until its
+optimistic critic (initial_value 100, critic 0.03, actor 0.1; bench/tabular_study.md, round 4)."""
 
 
 @pytest.mark.slow  # 20 learning runs (the fast loop stays under a minute)
@@ -143,3 +130,22 @@ def test_saves_without_visit_counts_still_load(tmp_path) -> None:
     np.savez(tmp_path / "run" / "tables.npz", **tables)
     loaded = QLearning.load(tmp_path / "run", env=maze)
     assert np.array_equal(loaded.q_table, agent.q_table) and not loaded.visits.any()
+
+
+def test_an_optimistic_slow_critic_keeps_the_actor_from_locking_in() -> None:
+    """Report map 1013, plain credit: the first preset (V0 0, critic 0.1, actor 0.02) locks onto a route
+    7.1 below the optimum (72.01 against 79.07); the optimistic, slow critic (the preset) finds the
+    optimum (bench/tabular_study.md, round 4)."""
+    env = gym.make("RobotMaze-v0", random_map=[8, 6], map_seed=1013)
+    base = env.unwrapped
+    n_states = int(base.observation_space.n)
+    v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
+    first = {"initial_value": 0.0, "critic_learning_rate": 0.1, "actor_learning_rate": 0.02}
+    gaps = {}
+    for name, overrides in (("first", first), ("preset", {})):
+        agent = make_agent("tabular-actor-critic", env, seed=1013, credit="plain", **overrides)
+        agent.learn(max(50_000, 200 * n_states))
+        greedy = np.asarray(agent.predict(np.arange(n_states), deterministic=True))
+        gaps[name] = v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state]
+    assert gaps["first"] > 1.0
+    assert gaps["preset"] == pytest.approx(0.0, abs=1e-6)

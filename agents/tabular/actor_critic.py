@@ -7,6 +7,14 @@ termination), and that one scalar drives both:
     p(s, a) += actor_learning_rate  * delta * c,   c = 1 ("plain") or 1 - pi(s, a) ("inverse"),
 the inverse factor floored at 1/2 (see `inverse_credit` for why).
 With trace_decay = lambda > 0 both updates are spread over eligibility traces instead.
+
+Why the RobotMaze preset starts the critic at 100 with a slow critic (0.03) and a faster actor (0.1):
+while V(s) moves from V0 to V^pi(s), the TD errors at s sum to about (V^pi - V0) / alpha, and plain credit
+gives all of them to the actions being taken, a drift of (beta / alpha)(V^pi - V0) in their preferences
+whatever their advantages. From V0 = 0 it is positive: the first route to the goal is reinforced and
+locked in (pi of the others ~ e^-20, never retried). From V0 = 100, above every return, it is negative:
+each action taken is pushed down while the critic descends, so the others are tried in turn
+(bench/tabular_study.md, round 4: report maps at slip 0, 91/120 -> 115/120 optimal with plain credit).
 """
 
 from __future__ import annotations
