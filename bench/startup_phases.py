@@ -14,7 +14,8 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -24,14 +25,23 @@ SCRIPT = Path(__file__).resolve()
 
 
 def _timed(phases: dict[str, float], label: str, fn: Callable) -> Callable:
+    """`fn`, adding its seconds to phases[label] at every call (a method replaced on its class)."""
+
     def timed(*args: Any, **kwargs: Any) -> Any:
-        started = time.perf_counter()
-        try:
+        with _clock(phases, label):
             return fn(*args, **kwargs)
-        finally:
-            phases[label] = phases.get(label, 0.0) + time.perf_counter() - started
 
     return timed
+
+
+@contextmanager
+def _clock(phases: dict[str, float], label: str, per: float = 1.0) -> Iterator[None]:
+    """Add the seconds of the block, divided by `per`, to phases[label]."""
+    started = time.perf_counter()
+    try:
+        yield
+    finally:
+        phases[label] = phases.get(label, 0.0) + (time.perf_counter() - started) / per
 
 
 def phases(steps: int, jit: bool, threads: int) -> dict[str, float]:
@@ -47,44 +57,35 @@ def phases(steps: int, jit: bool, threads: int) -> dict[str, float]:
         setattr(cls, name, _timed(out, name, getattr(cls, name)))
     ff.__init__ = _timed(out, "fast_forward", ff.__init__)
     ff._matches = _timed(out, "fast_forward_check", ff._matches)
-    started = time.perf_counter()
-    tf.zeros(1)
-    out["tf_first_op"] = time.perf_counter() - started
-    started = time.perf_counter()
-    model = make_agent("actor-critic", "CartPole-v1", seed=1000)
-    out["construction"] = time.perf_counter() - started
+    with _clock(out, "tf_first_op"):
+        tf.zeros(1)
+    with _clock(out, "construction"):
+        model = make_agent("actor-critic", "CartPole-v1", seed=1000)
     if jit:
         signature = model._update.input_signature
         model._update = tf.function(
             model._update_step, input_signature=signature, autograph=False, jit_compile=True
         )
-    started = time.perf_counter()
-    model._update_graph = model._update.get_concrete_function()
-    out["trace"] = time.perf_counter() - started
-    started = time.perf_counter()
-    model.learn(model.config.n_steps * model.config.n_envs)  # one rollout and the update's first call
-    out["first_rollout_and_call"] = time.perf_counter() - started
+    with _clock(out, "trace"):
+        model._update_graph = model._update.get_concrete_function()
+    with _clock(out, "first_rollout_and_call"):
+        model.learn(model.config.n_steps * model.config.n_envs)  # one rollout and the update's first call
     r = model.rollout
     batch = [tf.constant(x) for x in (r.obs, r.next_obs, r.actions, r.rewards, r.terminated, r.done)]
     for _ in range(20):
         model._update_graph(*batch)
-    started = time.perf_counter()
-    for _ in range(200):
-        model._update_graph(*batch)
-    out["update_call_ms"] = (time.perf_counter() - started) / 200 * 1e3
-    started = time.perf_counter()
-    for _ in range(200):
-        model._learn_from_rollout()  # the call, its inputs and outputs, the fast actor's refresh
-    out["learn_from_rollout_ms"] = (time.perf_counter() - started) / 200 * 1e3
-    started = time.perf_counter()
-    for _ in range(1000):
-        obs = model.runner.obs
-        actions = model._act_numpy(obs, model.rng, None)
-        model.runner.step(model._env_actions(actions))
-    out["vector_step_us"] = (time.perf_counter() - started) / 1000 * 1e6
-    started = time.perf_counter()
-    model.learn(steps)
-    out[f"learn_{steps}"] = time.perf_counter() - started
+    with _clock(out, "update_call_ms", per=200 / 1e3):
+        for _ in range(200):
+            model._update_graph(*batch)
+    with _clock(out, "learn_from_rollout_ms", per=200 / 1e3):
+        for _ in range(200):
+            model._learn_from_rollout()  # the call, its inputs and outputs, the fast actor's refresh
+    with _clock(out, "vector_step_us", per=1000 / 1e6):
+        for _ in range(1000):
+            actions = model._act_numpy(model.runner.obs, model.rng, None)
+            model.runner.step(model._env_actions(actions))
+    with _clock(out, f"learn_{steps}"):
+        model.learn(steps)
     return out
 
 
