@@ -1,7 +1,7 @@
 """Env steps per second of our DDPG/TD3 and SB3's, training with one gradient step per env step (issue 14).
 
     python bench/offpolicy_speed.py [--algos td3,ddpg] [--env Pendulum-v1] [--steps 1500] [--repeats 3]
-                                    [--variants float32,mixed_bfloat16,float32-xla] [--no-sb3]
+                                    [--variants float32,mixed_bfloat16,float32-xla] [--no-sb3] [--floor]
 
 Each measurement is its own process (bench/common.py), TensorFlow and torch pinned to 1 thread: build the
 agent with rl-zoo3's hyperparameters for the env (ours: the preset with `learning_starts` 500; SB3: zoo.py's
@@ -11,6 +11,12 @@ load changes affects both alike; the table gives each variant's median steps/s a
 wall-clock seconds and in CPU seconds of the process (steadier than the wall clock on a loaded machine).
 Variants of ours: the preset as it is, `dtype_policy` mixed_bfloat16, and `-xla` (the update compiled with
 jit_compile=True, by a subclass here: not an option of the agents).
+
+`--floor` also times our float32 update call alone (its own process, a fixed batch of replayed
+transitions) at batch sizes 16, 64 and 256, and fits ms = fixed + rows x per-row: `fixed` is what a call
+costs whatever its size (op dispatch, control flow, the Adam and Polyak steps), `per_row` x 256 the
+arithmetic that grows with the batch. The table sets that arithmetic against SB3's whole env step: no
+overhead cut can take our step below it.
 """
 
 from __future__ import annotations
@@ -51,6 +57,32 @@ def ours(algo: str, env: str, steps: int, variant: str, threads: int = 1) -> dic
     return {"steps_per_s": steps / seconds, "cpu_steps_per_s": steps / cpu, "in_numpy": numpy_acting}
 
 
+def floor(algo: str, env: str, batches: list[int], calls: int = 200, threads: int = 1) -> dict[str, Any]:
+    """Milliseconds of one float32 update call at each batch size, and the straight line through them."""
+    common.pin_threads("tf", threads)
+    import numpy as np
+
+    from agents import make_agent
+
+    ms = {}
+    for rows in batches:
+        agent = make_agent(
+            algo, env, seed=0, learning_starts=LEARNING_STARTS, buffer_size=100_000, batch_size=rows,
+            dtype_policy="float32",
+        )  # fmt: skip
+        agent.learn(WARMUP)  # real transitions in the buffer; the update traced and run
+        buffer, shape = agent.replay_buffer, (agent.config.gradient_steps, rows)
+        batch = buffer.gather(buffer.sample_indices(shape, agent.rng))
+        for _ in range(20):
+            agent._update_block(batch)
+        started = time.perf_counter()
+        for _ in range(calls):
+            agent._update_block(batch)
+        ms[rows] = (time.perf_counter() - started) / calls * 1e3
+    per_row, fixed = np.polyfit(list(ms), list(ms.values()), 1)
+    return {"update_ms": {str(k): v for k, v in ms.items()}, "fixed_ms": fixed, "per_row_ms": per_row}
+
+
 def sb3(algo: str, env: str, steps: int, threads: int = 1) -> dict[str, Any]:
     pinned = common.pin_threads("torch", threads)
     import zoo
@@ -73,6 +105,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--variants", default="float32,mixed_bfloat16,float32-xla")
     parser.add_argument("--no-sb3", action="store_true")
+    parser.add_argument("--floor", action="store_true", help="also time our update alone at 3 batch sizes")
     args = parser.parse_args()
     common.stop_children_with_me()
     sides = [("ours", v) for v in args.variants.split(",")] + ([] if args.no_sb3 else [("sb3", "")])
@@ -109,10 +142,33 @@ def main() -> None:
     headers += ["steps per CPU s (median)", "runs", "CPU seconds vs SB3"]
     print(f"\n{args.env}, {args.steps} timed steps per run, 1 thread, load average {os.getloadavg()[0]:.1f}")
     print(common.md_table(headers, rows))
+    if args.floor:
+        print_floor(args.algos.split(","), args.env, results)
+
+
+def print_floor(algos: list[str], env: str, results: dict[tuple[str, str, str], list[float]]) -> None:
+    """Our update's fixed and batch-size costs against SB3's env step (batch 256, rl-zoo3's)."""
+    rows = []
+    for algo in algos:
+        res = common.run_worker(common.BENCH / "offpolicy_speed.py", dict(task="floor", algo=algo, env=env,
+                                batches=[16, 64, 256]), timeout=3600)  # fmt: skip
+        if "error" in res:
+            common.log(f"{algo} floor: {res['error']}")
+            continue
+        sb3_steps = results.get((algo, "sb3", ""))
+        sb3_ms = 1e3 / statistics.median(sb3_steps) if sb3_steps else float("nan")
+        arithmetic = res["per_row_ms"] * 256
+        ms = res["update_ms"]
+        rows.append([algo, *(f"{ms[k]:.2f}" for k in ("16", "64", "256")), f"{res['fixed_ms']:.2f}",
+                     f"{arithmetic:.2f}", f"{sb3_ms:.2f}", f"{arithmetic / sb3_ms:.2f}"])  # fmt: skip
+    headers = ["algo", "update ms, batch 16", "64", "256", "fixed ms", "arithmetic ms (batch 256)"]
+    headers += ["SB3 ms a step", "arithmetic / SB3 step"]
+    print("\nOur float32 update call alone, ms = fixed + rows x per-row (a straight-line fit):")
+    print(common.md_table(headers, rows))
 
 
 if __name__ == "__main__":
     if "--worker" in sys.argv:
-        common.worker_main({"ours": ours, "sb3": sb3})
+        common.worker_main({"ours": ours, "sb3": sb3, "floor": floor})
     else:
         main()
