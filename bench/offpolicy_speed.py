@@ -2,6 +2,7 @@
 
     python bench/offpolicy_speed.py [--algos td3,ddpg] [--env Pendulum-v1] [--steps 1500] [--repeats 3]
                                     [--variants float32,mixed_bfloat16,float32-xla] [--no-sb3] [--floor]
+                                    [--seed 0]
 
 Each measurement is its own process (bench/common.py), TensorFlow and torch pinned to 1 thread: build the
 agent with rl-zoo3's hyperparameters for the env (ours: the preset with `learning_starts` 500; SB3: zoo.py's
@@ -31,18 +32,26 @@ from typing import Any
 import common
 
 WARMUP, LEARNING_STARTS = 600, 500
+FLOOR_BATCHES = (16, 64, 256)
+"""--floor's batch sizes; the last is rl-zoo3's (and the presets') batch, where the arithmetic is reported."""
 
 
-def ours(algo: str, env: str, steps: int, variant: str, threads: int = 1) -> dict[str, Any]:
+def _our_agent(algo: str, env: str, seed: int, dtype_policy: str, **overrides: Any) -> Any:
+    """The preset for `env` with the benchmark's replay settings (learning starts after 500 steps)."""
+    from agents import make_agent
+
+    return make_agent(
+        algo, env, seed=seed, learning_starts=LEARNING_STARTS, buffer_size=100_000,
+        dtype_policy=dtype_policy, **overrides,
+    )  # fmt: skip
+
+
+def ours(algo: str, env: str, steps: int, variant: str, seed: int = 0, threads: int = 1) -> dict[str, Any]:
     common.pin_threads("tf", threads)
     import tensorflow as tf
 
-    from agents import make_agent
-
     dtype_policy, _, xla = variant.partition("-")
-    agent = make_agent(
-        algo, env, seed=0, learning_starts=LEARNING_STARTS, buffer_size=100_000, dtype_policy=dtype_policy
-    )
+    agent = _our_agent(algo, env, seed, dtype_policy)
     if xla:
         update = agent._update
         agent._update = tf.function(
@@ -57,19 +66,14 @@ def ours(algo: str, env: str, steps: int, variant: str, threads: int = 1) -> dic
     return {"steps_per_s": steps / seconds, "cpu_steps_per_s": steps / cpu, "in_numpy": numpy_acting}
 
 
-def floor(algo: str, env: str, batches: list[int], calls: int = 200, threads: int = 1) -> dict[str, Any]:
-    """Milliseconds of one float32 update call at each batch size, and the straight line through them."""
+def floor(algo: str, env: str, seed: int = 0, calls: int = 200, threads: int = 1) -> dict[str, Any]:
+    """Milliseconds of one float32 update call at each of FLOOR_BATCHES, and the line through them."""
     common.pin_threads("tf", threads)
     import numpy as np
 
-    from agents import make_agent
-
     ms = {}
-    for rows in batches:
-        agent = make_agent(
-            algo, env, seed=0, learning_starts=LEARNING_STARTS, buffer_size=100_000, batch_size=rows,
-            dtype_policy="float32",
-        )  # fmt: skip
+    for rows in FLOOR_BATCHES:
+        agent = _our_agent(algo, env, seed, "float32", batch_size=rows)
         agent.learn(WARMUP)  # real transitions in the buffer; the update traced and run
         buffer, shape = agent.replay_buffer, (agent.config.gradient_steps, rows)
         batch = buffer.gather(buffer.sample_indices(shape, agent.rng))
@@ -83,12 +87,12 @@ def floor(algo: str, env: str, batches: list[int], calls: int = 200, threads: in
     return {"update_ms": {str(k): v for k, v in ms.items()}, "fixed_ms": fixed, "per_row_ms": per_row}
 
 
-def sb3(algo: str, env: str, steps: int, threads: int = 1) -> dict[str, Any]:
+def sb3(algo: str, env: str, steps: int, seed: int = 0, threads: int = 1) -> dict[str, Any]:
     pinned = common.pin_threads("torch", threads)
     import zoo
 
     zoo.import_sb3()
-    model, _ = zoo.sb3_model(algo, env, seed=0)
+    model, _ = zoo.sb3_model(algo, env, seed=seed)
     model.learning_starts = LEARNING_STARTS
     model.learn(WARMUP)
     started, cpu = time.perf_counter(), time.process_time()
@@ -106,6 +110,7 @@ def main() -> None:
     parser.add_argument("--variants", default="float32,mixed_bfloat16,float32-xla")
     parser.add_argument("--no-sb3", action="store_true")
     parser.add_argument("--floor", action="store_true", help="also time our update alone at 3 batch sizes")
+    parser.add_argument("--seed", type=int, default=0, help="the agents' seed (both sides)")
     args = parser.parse_args()
     common.stop_children_with_me()
     sides = [("ours", v) for v in args.variants.split(",")] + ([] if args.no_sb3 else [("sb3", "")])
@@ -114,7 +119,7 @@ def main() -> None:
     for algo in args.algos.split(","):
         for repeat in range(args.repeats):
             for side, variant in sides:
-                task = dict(task=side, algo=algo, env=args.env, steps=args.steps, threads=1)
+                task = dict(task=side, algo=algo, env=args.env, steps=args.steps, seed=args.seed, threads=1)
                 if side == "ours":
                     task["variant"] = variant
                 result = common.run_worker(common.BENCH / "offpolicy_speed.py", task, timeout=3600)
@@ -143,25 +148,28 @@ def main() -> None:
     print(f"\n{args.env}, {args.steps} timed steps per run, 1 thread, load average {os.getloadavg()[0]:.1f}")
     print(common.md_table(headers, rows))
     if args.floor:
-        print_floor(args.algos.split(","), args.env, results)
+        print_floor(args.algos.split(","), args.env, args.seed, results)
 
 
-def print_floor(algos: list[str], env: str, results: dict[tuple[str, str, str], list[float]]) -> None:
-    """Our update's fixed and batch-size costs against SB3's env step (batch 256, rl-zoo3's)."""
-    rows = []
+def print_floor(
+    algos: list[str], env: str, seed: int, results: dict[tuple[str, str, str], list[float]]
+) -> None:
+    """Our update's fixed and batch-size costs against SB3's env step, at rl-zoo3's batch."""
+    rows, batch = [], FLOOR_BATCHES[-1]
     for algo in algos:
-        res = common.run_worker(common.BENCH / "offpolicy_speed.py", dict(task="floor", algo=algo, env=env,
-                                batches=[16, 64, 256]), timeout=3600)  # fmt: skip
+        task = dict(task="floor", algo=algo, env=env, seed=seed)
+        res = common.run_worker(common.BENCH / "offpolicy_speed.py", task, timeout=3600)
         if "error" in res:
             common.log(f"{algo} floor: {res['error']}")
             continue
         sb3_steps = results.get((algo, "sb3", ""))
         sb3_ms = 1e3 / statistics.median(sb3_steps) if sb3_steps else float("nan")
-        arithmetic = res["per_row_ms"] * 256
-        ms = res["update_ms"]
-        rows.append([algo, *(f"{ms[k]:.2f}" for k in ("16", "64", "256")), f"{res['fixed_ms']:.2f}",
-                     f"{arithmetic:.2f}", f"{sb3_ms:.2f}", f"{arithmetic / sb3_ms:.2f}"])  # fmt: skip
-    headers = ["algo", "update ms, batch 16", "64", "256", "fixed ms", "arithmetic ms (batch 256)"]
+        arithmetic = res["per_row_ms"] * batch
+        update_ms = [f"{res['update_ms'][str(b)]:.2f}" for b in FLOOR_BATCHES]
+        figures = [res["fixed_ms"], arithmetic, sb3_ms, arithmetic / sb3_ms]
+        rows.append([algo, *update_ms, *(f"{x:.2f}" for x in figures)])
+    headers = ["algo", *(f"update ms, batch {b}" for b in FLOOR_BATCHES), "fixed ms"]
+    headers += [f"arithmetic ms (batch {batch})"]
     headers += ["SB3 ms a step", "arithmetic / SB3 step"]
     print("\nOur float32 update call alone, ms = fixed + rows x per-row (a straight-line fit):")
     print(common.md_table(headers, rows))
