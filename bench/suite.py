@@ -240,7 +240,7 @@ def markdown(results: dict[str, Any]) -> str:
             cells[side], summary[side] = side_cells(runs, seeds, bar, unrun)
             details.append(f"- {row.id} {side}: " + ", ".join(_per_seed(r) for r in runs))
         bound = "SB3's mean with its defaults" if row.defaults else f"{row.target:g}"
-        target = f"{verdict(row, summary['ours'], summary['sb3'], len(seeds))} (mean >= {bound})"
+        target = f"{verdict(row, summary['ours'], summary['sb3'], len(seeds))} (target: mean >= {bound})"
         if results["args"].get("steps"):
             target = "does not apply (budget overridden): " + target
         name = f"{row.id}: {row.agent} vs SB3 {row.algo.upper()}, {row.env}"

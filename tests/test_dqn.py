@@ -225,3 +225,25 @@ def test_spaces_and_hyperparameters_it_cannot_take():
         DQN("CartPole-v1", n_steps=5)
     with pytest.raises(ValueError, match="batch_size"):
         DQN("CartPole-v1", batch_size=0)
+
+
+def test_scale_observations_maps_the_bounds_to_plus_minus_one_inside_the_saved_model(tmp_path):
+    agent = DQN("MountainCar-v0", seed=3, scale_observations=True, **FAST).learn(300)
+    space = agent.observation_space
+    corners = np.array([space.low, space.high, (space.low + space.high) / 2], np.float32)
+    scaled = agent.q_network.get_layer("obs_scale")(corners).numpy()
+    np.testing.assert_allclose(scaled, [[-1, -1], [1, 1], [0, 0]], atol=1e-6)
+    agent.save(tmp_path / "scaled")
+    model = keras.saving.load_model(tmp_path / "scaled" / "q_network.keras", safe_mode=True)
+    x = np.random.default_rng(0).uniform(space.low, space.high, size=(5, 2)).astype(np.float32)
+    np.testing.assert_allclose(model(x).numpy(), agent.q_values(x), rtol=1e-5, atol=1e-5)
+    again = DQN.load(tmp_path / "scaled")
+    assert again.config.scale_observations
+    np.testing.assert_allclose(again.q_values(x), agent.q_values(x), rtol=1e-6)
+
+
+def test_scale_observations_refuses_unbounded_and_discrete_observations():
+    with pytest.raises(ValueError, match="finite bounds.*inf"):
+        DQN("CartPole-v1", scale_observations=True)
+    with pytest.raises(ValueError, match="finite bounds.*Discrete"):
+        DQN("RobotMaze-v0", scale_observations=True)

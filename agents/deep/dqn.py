@@ -62,6 +62,9 @@ class DQNConfig:
     False: Keras' default (Glorot uniform, zero biases)."""
     max_grad_norm: float | None = 10.0
     """Clip the global gradient norm to this; None does not clip."""
+    scale_observations: bool = False
+    """Map each observation feature from the Box's finite bounds to [-1, 1] in the Q-network's first layer
+    (`networks.scaled_to_bounds`). Tried for MountainCar and in no preset: bench/tuning_dqn.md."""
 
     def check(self) -> None:
         name = "DQNConfig"
@@ -139,6 +142,8 @@ class DQN(OffPolicyAgent):
         """Raw observations in, Q(s, .) out: an MLP with a linear head, one output per action."""
         inputs, x = networks.observation_input(self.observation_space)
         c = self.config
+        if c.scale_observations:
+            x = networks.scaled_to_bounds(x, self.observation_space, type(self).__name__)
         x = networks.mlp(x, c.hidden, c.activation, torch_init=c.torch_init)
         q_values = networks.dense_on(x, self.n_actions, name="q_values", torch_init=c.torch_init)
         return keras.Model(inputs, q_values, name="q_network")

@@ -46,6 +46,24 @@ def observation_input(space: gym.Space, name: str = "obs") -> tuple[keras.KerasT
     raise ValueError(f"unsupported observation space {space}: use Box or Discrete")
 
 
+def scaled_to_bounds(x: keras.KerasTensor, space: gym.Space, owner: str) -> keras.KerasTensor:
+    """The flat features x mapped from the Box's bounds to [-1, 1], feature by feature, by a fixed Rescaling.
+
+    Why: features of very different ranges start on one scale (MountainCar: position 1.8 wide, velocity
+    0.14, so an unscaled network barely sees the velocity at first), and the saved model still takes raw
+    observations (a built-in layer: it loads in safe mode, and FastForward replays it in numpy).
+    """
+    box = isinstance(space, gym.spaces.Box)
+    if not box or not (np.isfinite(space.low).all() and np.isfinite(space.high).all()):
+        need = "scale_observations needs a Box observation space with finite bounds"
+        raise ValueError(f"{owner}: {need}, got {space}")
+    low, high = space.low.reshape(-1).astype(np.float64), space.high.reshape(-1).astype(np.float64)
+    if (high <= low).any():
+        raise ValueError(f"{owner}: scale_observations needs high > low in every feature, got {space}")
+    scale, offset = 2.0 / (high - low), -(high + low) / (high - low)
+    return keras.layers.Rescaling(scale.tolist(), offset=offset.tolist(), name="obs_scale")(x)
+
+
 def observation_dtype(space: gym.Space) -> np.dtype:
     return np.dtype(np.int64) if isinstance(space, gym.spaces.Discrete) else np.dtype(np.float32)
 
