@@ -114,9 +114,9 @@ class DDPG(OffPolicyAgent):
         """[observations, actions] in, Q(s, a) out, shape (batch, 1); actions enter rescaled to [-1, 1]."""
         obs_input, features = networks.observation_input(self.observation_space)
         action_input = keras.Input(shape=self.action_space.shape, name="action")
-        scale = (1.0 / self._half_range).tolist()
-        offset = (-self._middle / self._half_range).tolist()
-        unit_action = keras.layers.Rescaling(scale, offset=offset, name="unit_action")(action_input)
+        unit_action = networks.scaled_to_bounds(
+            action_input, self.action_space, "unit_action", type(self).__name__
+        )
         x = self._hidden_layers(keras.layers.Concatenate(name="obs_action")([features, unit_action]))
         q_value = networks.dense(1, name="q_value")(x)
         return keras.Model([obs_input, action_input], q_value, name="critic")

@@ -143,7 +143,8 @@ class DQN(OffPolicyAgent):
         inputs, x = networks.observation_input(self.observation_space)
         c = self.config
         if c.scale_observations:
-            x = networks.scaled_to_bounds(x, self.observation_space, type(self).__name__)
+            owner = f"{type(self).__name__}(scale_observations=True)"
+            x = networks.scaled_to_bounds(x, self.observation_space, "obs_scale", owner)
         x = networks.mlp(x, c.hidden, c.activation, torch_init=c.torch_init)
         q_values = networks.dense_on(x, self.n_actions, name="q_values", torch_init=c.torch_init)
         return keras.Model(inputs, q_values, name="q_network")

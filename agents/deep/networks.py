@@ -46,22 +46,24 @@ def observation_input(space: gym.Space, name: str = "obs") -> tuple[keras.KerasT
     raise ValueError(f"unsupported observation space {space}: use Box or Discrete")
 
 
-def scaled_to_bounds(x: keras.KerasTensor, space: gym.Space, owner: str) -> keras.KerasTensor:
-    """The flat features x mapped from the Box's bounds to [-1, 1], feature by feature, by a fixed Rescaling.
+def scaled_to_bounds(x: keras.KerasTensor, space: gym.Space, name: str, owner: str) -> keras.KerasTensor:
+    """x (flat features of `space`) mapped from the Box's bounds to [-1, 1], feature by feature, by a fixed
+    Rescaling: DDPG's and TD3's critics take their actions so, DQN its observations with `scale_observations`.
 
-    Why: features of very different ranges start on one scale (MountainCar: position 1.8 wide, velocity
-    0.14, so an unscaled network barely sees the velocity at first), and the saved model still takes raw
-    observations (a built-in layer: it loads in safe mode, and FastForward replays it in numpy).
+    Why: inputs of very different ranges start on one scale (MountainCar: position 1.8 wide, velocity 0.14,
+    so an unscaled network barely sees the velocity at first), and the saved model still takes raw inputs (a
+    built-in layer: it loads in safe mode, and FastForward replays it in numpy). In float32, as DDPG's
+    `_half_range` and `_middle`.
     """
-    box = isinstance(space, gym.spaces.Box)
-    if not box or not (np.isfinite(space.low).all() and np.isfinite(space.high).all()):
-        need = "scale_observations needs a Box observation space with finite bounds"
-        raise ValueError(f"{owner}: {need}, got {space}")
-    low, high = space.low.reshape(-1).astype(np.float64), space.high.reshape(-1).astype(np.float64)
-    if (high <= low).any():
-        raise ValueError(f"{owner}: scale_observations needs high > low in every feature, got {space}")
-    scale, offset = 2.0 / (high - low), -(high + low) / (high - low)
-    return keras.layers.Rescaling(scale.tolist(), offset=offset.tolist(), name="obs_scale")(x)
+    finite = (
+        isinstance(space, gym.spaces.Box) and np.isfinite(space.low).all() and np.isfinite(space.high).all()
+    )
+    if not finite or (space.high <= space.low).any():
+        raise ValueError(f"{owner} needs a Box with finite bounds, high > low, got {space}")
+    low, high = np.asarray(space.low, np.float32).reshape(-1), np.asarray(space.high, np.float32).reshape(-1)
+    half_range, middle = (high - low) / 2, (high + low) / 2
+    scale, offset = (1.0 / half_range).tolist(), (-middle / half_range).tolist()
+    return keras.layers.Rescaling(scale, offset=offset, name=name)(x)
 
 
 def observation_dtype(space: gym.Space) -> np.dtype:
