@@ -43,7 +43,12 @@ def maze_optimum() -> float:
         ("tabular-actor-critic", {"credit": "inverse"}),
         (
             "tabular-actor-critic",
-            {"trace_decay": 0.8, "actor_learning_rate": 0.1, "critic_learning_rate": 0.1},
+            {
+                "trace_decay": 0.8,
+                "actor_learning_rate": 0.1,
+                "critic_learning_rate": 0.1,
+                "critic_positive_step": 1.0,  # the preset's 10 is for the one-step method only
+            },
         ),
     ],
 )

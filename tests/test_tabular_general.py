@@ -98,6 +98,7 @@ def test_epsilon_decay_per_state_scales_with_the_state_count() -> None:
         (QLearning, "learning_rate_decay_start", -1),
         (TabularActorCritic, "actor_learning_rate_decay", 2.0),
         (TabularActorCritic, "critic_learning_rate_decay", -0.5),
+        (TabularActorCritic, "critic_positive_step", 0.0),
     ],
 )
 def test_new_fields_are_validated_by_name(cls: type, field: str, value: float) -> None:
@@ -140,7 +141,12 @@ def test_an_optimistic_slow_critic_keeps_the_actor_from_locking_in() -> None:
     base = env.unwrapped
     n_states = int(base.observation_space.n)
     v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
-    first = {"initial_value": 0.0, "critic_learning_rate": 0.1, "actor_learning_rate": 0.02}
+    first = {
+        "initial_value": 0.0,
+        "critic_learning_rate": 0.1,
+        "actor_learning_rate": 0.02,
+        "critic_positive_step": 1.0,
+    }
     gaps = {}
     for name, overrides in (("first", first), ("preset", {})):
         agent = make_agent("tabular-actor-critic", env, seed=1013, credit="plain", **overrides)
@@ -149,3 +155,54 @@ def test_an_optimistic_slow_critic_keeps_the_actor_from_locking_in() -> None:
         gaps[name] = v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state]
     assert gaps["first"] > 1.0
     assert gaps["preset"] == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize(("initial", "expected"), [(0.0, 0.25 * 3 * 100), (150.0, 150.0 - 0.25 * 50)])
+def test_the_critic_steps_m_times_further_on_a_positive_error(initial: float, expected: float) -> None:
+    """On "SG" right ends the episode with 100: delta = 100 - V(S), times m = 3 only when it is positive."""
+    agent = TabularActorCritic(
+        gym.make("RobotMaze-v0", desc=["SG"]),
+        seed=0,
+        critic_learning_rate=0.25,
+        critic_positive_step=3.0,
+        initial_value=initial,
+    )
+    agent.preferences[0] = [-30.0, 30.0, -30.0, -30.0]
+    agent.learn(1)
+    assert agent.values[0] == pytest.approx(expected)
+
+
+def test_an_upper_expectile_critic_keeps_the_better_route() -> None:
+    """Tuning map 67 (4x9, three powers), plain credit: with the critic's up and down steps equal, V at the
+    start descends below the greedy route's value and climbs back, the climb locks in a route 0.195 short
+    (90.198 against 90.393); stepping ten times further up (the preset) finds the optimum
+    (agents/tabular/actor_critic.py, bench/tabular_study.md round 5)."""
+    env = gym.make("RobotMaze-v0", random_map=[4, 9], map_seed=67)
+    base = env.unwrapped
+    n_states = int(base.observation_space.n)
+    v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
+    gaps = {}
+    for m in (1.0, 10.0):
+        agent = make_agent("tabular-actor-critic", env, seed=67, credit="plain", critic_positive_step=m)
+        agent.learn(max(50_000, 200 * n_states))
+        greedy = np.asarray(agent.predict(np.arange(n_states), deterministic=True))
+        gaps[m] = v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state]
+    assert gaps[1.0] == pytest.approx(0.195, abs=0.01)
+    assert gaps[10.0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_the_larger_up_step_stops_where_a_transition_has_slipped() -> None:
+    """The factor applies to a positive error of an (s, a) that has always led to the same next state; after
+    a second outcome (slip) that (s, a) steps alpha both ways for good, and negative errors never scale."""
+    agent = TabularActorCritic(gym.make("RobotMaze-v0", desc=["SG"]), seed=0, critic_positive_step=3.0)
+    assert agent._critic_factor(0, 1, 1, 5.0) == 3.0
+    assert agent._critic_factor(0, 1, 1, -5.0) == 1.0
+    assert agent._critic_factor(0, 1, 1, 5.0) == 3.0 and not agent.stochastic[0, 1]
+    assert agent._critic_factor(0, 1, 0, 5.0) == 1.0 and agent.stochastic[0, 1]
+    assert agent._critic_factor(0, 1, 1, 5.0) == 1.0
+    assert agent._critic_factor(0, 2, 0, 5.0) == 3.0  # another action of that state: still deterministic
+
+
+def test_the_larger_up_step_refuses_eligibility_traces() -> None:
+    with pytest.raises(ValueError, match="critic_positive_step 10.0 needs trace_decay 0"):
+        make_agent("tabular-actor-critic", "RobotMaze-v0", trace_decay=0.8)
