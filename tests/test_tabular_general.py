@@ -31,20 +31,24 @@ CASES = [
 optimistic critic (initial_value 100, critic 0.03, actor 0.1; bench/tabular_study.md, round 4)."""
 
 
+def greedy_gap(env: gym.Env, name: str, seed: int, **overrides: object) -> float:
+    """V*(start) - V_greedy(start) after the budget of bench/tabular_study.py, max(50k, 200 x states)."""
+    base = env.unwrapped
+    n_states = int(base.observation_space.n)
+    v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
+    agent = make_agent(name, env, seed=seed, **overrides)
+    agent.learn(max(50_000, 200 * n_states))
+    greedy = np.asarray(agent.predict(np.arange(n_states), deterministic=True))
+    return float(v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state])
+
+
 @pytest.mark.slow  # 20 learning runs (the fast loop stays under a minute)
 @pytest.mark.parametrize(("name", "overrides", "map_seed", "size"), CASES)
 def test_preset_reaches_the_exact_optimum_of_report_maps(
     name: str, overrides: dict, map_seed: int, size: list[int]
 ) -> None:
     env = gym.make("RobotMaze-v0", random_map=size, map_seed=map_seed)
-    base = env.unwrapped
-    n_states = int(base.observation_space.n)
-    v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
-    agent = make_agent(name, env, seed=map_seed, **overrides)
-    agent.learn(max(50_000, 200 * n_states))
-    greedy = np.asarray(agent.predict(np.arange(n_states), deterministic=True))
-    v_greedy = envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state]
-    assert v_greedy == pytest.approx(v_star, abs=1e-6)
+    assert greedy_gap(env, name, map_seed, **overrides) == pytest.approx(0.0, abs=1e-6)
 
 
 def test_visit_step_size_decays_per_visit_from_the_base() -> None:
@@ -138,21 +142,16 @@ def test_an_optimistic_slow_critic_keeps_the_actor_from_locking_in() -> None:
     7.1 below the optimum (72.01 against 79.07); the optimistic, slow critic (the preset) finds the
     optimum (bench/tabular_study.md, round 4)."""
     env = gym.make("RobotMaze-v0", random_map=[8, 6], map_seed=1013)
-    base = env.unwrapped
-    n_states = int(base.observation_space.n)
-    v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
     first = {
         "initial_value": 0.0,
         "critic_learning_rate": 0.1,
         "actor_learning_rate": 0.02,
         "critic_positive_step": 1.0,
     }
-    gaps = {}
-    for name, overrides in (("first", first), ("preset", {})):
-        agent = make_agent("tabular-actor-critic", env, seed=1013, credit="plain", **overrides)
-        agent.learn(max(50_000, 200 * n_states))
-        greedy = np.asarray(agent.predict(np.arange(n_states), deterministic=True))
-        gaps[name] = v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state]
+    gaps = {
+        name: greedy_gap(env, "tabular-actor-critic", 1013, credit="plain", **overrides)
+        for name, overrides in (("first", first), ("preset", {}))
+    }
     assert gaps["first"] > 1.0
     assert gaps["preset"] == pytest.approx(0.0, abs=1e-6)
 
@@ -178,15 +177,10 @@ def test_an_upper_expectile_critic_keeps_the_better_route() -> None:
     (90.198 against 90.393); stepping ten times further up (the preset) finds the optimum
     (agents/tabular/actor_critic.py, bench/tabular_study.md round 5)."""
     env = gym.make("RobotMaze-v0", random_map=[4, 9], map_seed=67)
-    base = env.unwrapped
-    n_states = int(base.observation_space.n)
-    v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
-    gaps = {}
-    for m in (1.0, 10.0):
-        agent = make_agent("tabular-actor-critic", env, seed=67, credit="plain", critic_positive_step=m)
-        agent.learn(max(50_000, 200 * n_states))
-        greedy = np.asarray(agent.predict(np.arange(n_states), deterministic=True))
-        gaps[m] = v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state]
+    gaps = {
+        m: greedy_gap(env, "tabular-actor-critic", 67, credit="plain", critic_positive_step=m)
+        for m in (1.0, 10.0)
+    }
     assert gaps[1.0] == pytest.approx(0.195, abs=0.01)
     assert gaps[10.0] == pytest.approx(0.0, abs=1e-6)
 

@@ -24,9 +24,9 @@ preference, all go to the action taken at that time. The better action (0.195 mo
 its stale soft-policy value (84.0 against V* 90.3), was locked out for good. Stepping m times further on a
 positive error makes V an upper expectile (tau = m / (1 + m)) of its TD target over the actor's choices,
 near the best one's value rather than their average, so the critic neither undershoots nor climbs back
-(round 5 of bench/tabular_study.md: tuning maps 80-279 at slip 0, 185/200 -> 198/200 optimal, plain
+(round 5 of bench/tabular_study.md; report maps 1240-1479 at slip 0: 225/240 -> 240/240 optimal, plain
 credit). Only on transitions never seen to slip (`_critic_factor`): on a random outcome the same step would
-discount the env's risk instead; applied everywhere it cost 99 -> 71 of 160 slip-0.1 tuning runs within 1 %.
+discount the env's risk instead (why the gate: round 5's tuning runs at slip 0.1).
 """
 
 from __future__ import annotations
@@ -177,8 +177,8 @@ class TabularActorCritic(Tables, Agent):
 
         The factor undoes the drag of the actor's own exploring on an on-policy critic (module docstring);
         on a transition whose outcome is random it would instead discount the env's risk (a 0.91-expectile
-        all but ignores a 5 % mine outcome), which cost it 99 -> 71 of 160 slip-0.1 tuning runs within 1 %
-        when applied everywhere (bench/tabular_study.md, round 5).
+        all but ignores a 5 % mine outcome; applied everywhere it lost slip-0.1 tuning maps, round 5 of
+        bench/tabular_study.md).
         """
         seen = int(self.next_states[s, a])
         if seen != s2:
