@@ -1,4 +1,5 @@
-"""Options that make our agents step as SB3 does: joint clipping, RMSprop's epsilon, torch init (A2C, DQN)."""
+"""Options that make our agents step as SB3 does: joint clipping, RMSprop's epsilon, torch init (A2C, DQN),
+torch's Adam (DQN)."""
 
 from __future__ import annotations
 
@@ -105,3 +106,22 @@ def test_dqn_torch_init_starts_as_sb3_dqn_and_its_save_loads_in_safe_mode(tmp_pa
     plain = keras.saving.load_model(tmp_path / "agent" / "q_network.keras")
     obs = np.random.default_rng(0).uniform(-1, 0.5, (8, 2)).astype(np.float32)
     np.testing.assert_allclose(plain.predict(obs, verbose=0), agent.q_values(obs), rtol=1e-6)
+
+
+def test_dqn_torch_adam_steps_as_pytorch_and_loads_with_it(tmp_path):
+    """torch_adam: the optimiser carries PyTorch's epsilon and placement (tests/test_optimizer.py checks the
+    step against PyTorch's formula); a load keeps both, two loads train alike, and the step is not Keras'."""
+    kw = dict(seed=2, torch_adam=True, hidden=(32, 32), learning_starts=100, buffer_size=2000, batch_size=32)
+    agent = DQN("CartPole-v1", **kw)
+    assert agent.optimizer.epsilon == 1e-8 and agent.optimizer.epsilon_inside_correction
+    assert not hasattr(DQN("CartPole-v1", seed=2).optimizer, "epsilon_inside_correction")
+    agent.learn(300).save(tmp_path / "half")
+    first, second = DQN.load(tmp_path / "half"), DQN.load(tmp_path / "half")
+    assert first.optimizer.epsilon_inside_correction and first.optimizer.epsilon == 1e-8
+    first.learn(300)
+    second.learn(300)
+    for a, b in zip(first.q_network.weights, second.q_network.weights, strict=True):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())
+    straight = DQN("CartPole-v1", **kw).learn(600)
+    keras_adam = DQN("CartPole-v1", **{**kw, "torch_adam": False}).learn(600)
+    assert not np.array_equal(keras_adam.q_network.weights[0].numpy(), straight.q_network.weights[0].numpy())

@@ -81,3 +81,43 @@ def test_select_gives_gathers_values_and_gradients_bit_for_bit():
     np.testing.assert_array_equal(picked, gathered)
     np.testing.assert_array_equal(grad_picked, grad_gathered)
     assert np.count_nonzero(grad_picked) > 64  # log_softmax spreads it over every logit of a row
+
+
+def torch_adam_reference(grads: list[np.ndarray], lr: float, eps: float = 1e-8) -> np.ndarray:
+    """The weight after each step of PyTorch's documented Adam (betas 0.9, 0.999), from 0, in float64:
+    m_hat = m / (1 - b1^t), v_hat = v / (1 - b2^t), w -= lr m_hat / (sqrt(v_hat) + eps)."""
+    w, m, v, out = 0.0, 0.0, 0.0, []
+    for t, g in enumerate(grads, start=1):
+        m, v = 0.9 * m + 0.1 * g, 0.999 * v + 0.001 * g * g
+        w -= lr * (m / (1 - 0.9**t)) / (np.sqrt(v / (1 - 0.999**t)) + eps)
+        out.append(w)
+    return np.asarray(out)
+
+
+def test_torch_adam_steps_as_pytorch_where_keras_adam_damps_small_gradients() -> None:
+    """Gradients of 1e-1 down to 1e-7 (a weight each), three steps: PyTorch moves every weight by about lr
+    at first, Keras' Adam (epsilon outside the bias correction) all but freezes the smallest."""
+    scales = np.array([1e-1, 1e-3, 1e-5, 1e-6, 1e-7], np.float32)
+    signs = np.array([[1, -1, 1, 1, -1], [1, 1, -1, 1, 1], [-1, 1, 1, 1, -1]], np.float32)
+
+    def steps(optimizer: keras.optimizers.Optimizer) -> np.ndarray:
+        weight = keras.Variable(np.zeros(5, np.float32))
+        optimizer.build([weight])
+        step = tf.function(lambda g: networks.apply_gradients(optimizer, [g], [weight]), autograph=False)
+        out = []
+        for row in signs:
+            step(tf.constant(row * scales))
+            out.append(weight.numpy().copy())
+        return np.asarray(out)
+
+    expected = np.stack([torch_adam_reference(list(signs[:, i] * scales[i]), 0.01) for i in range(5)], 1)
+    np.testing.assert_allclose(steps(networks.torch_adam(0.01)), expected, rtol=1e-5, atol=1e-8)
+    keras_steps = steps(keras.optimizers.Adam(0.01))
+    np.testing.assert_allclose(keras_steps[:, 0], expected[:, 0], rtol=1e-3)  # a 1e-1 gradient: the same
+    assert abs(keras_steps[0, 4]) < 0.05 * abs(expected[0, 4])  # a 1e-7 gradient: about 3 % of torch's step
+
+
+def test_a_torch_adam_refuses_keras_own_step() -> None:
+    weight = keras.Variable(np.zeros(2, np.float32))
+    with pytest.raises(RuntimeError, match="torch_adam must be built"):
+        networks.apply_gradients(networks.torch_adam(0.01), [tf.ones(2)], [weight])

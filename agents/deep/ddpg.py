@@ -55,9 +55,10 @@ class DDPGConfig:
     """Units of the hidden layers of build_actor's and build_critic's MLPs."""
     activation: str = "relu"
     """Activation of the hidden layers."""
-    dtype_policy: Literal["float32", "mixed_bfloat16"] = "float32"
+    dtype_policy: Literal["float32", "mixed_bfloat16", "auto"] = "float32"
     """Keras dtype policy of the hidden layers after the first (the big matrix products): mixed_bfloat16
-    multiplies in bfloat16 with float32 weights and optimiser, which AMX makes several times faster."""
+    multiplies in bfloat16 with float32 weights and optimiser, faster only where the CPU has bfloat16
+    instructions; "auto" picks it there and float32 elsewhere (`networks.resolve_dtype_policy`)."""
 
     def check(self) -> None:
         name = type(self).__name__
@@ -125,7 +126,7 @@ class DDPG(OffPolicyAgent):
         """`hidden_0`, `hidden_1`, ...; the first stays float32: raw inputs are never rounded to bfloat16."""
         c = self.config
         for i, units in enumerate(c.hidden):
-            policy = "float32" if i == 0 else c.dtype_policy
+            policy = "float32" if i == 0 else networks.resolve_dtype_policy(c.dtype_policy)
             x = networks.dense(units, c.activation, name=f"hidden_{i}", dtype=policy)(x)
         return x
 

@@ -60,6 +60,9 @@ class DQNConfig:
     torch_init: bool = False
     """PyTorch's default Linear init (weights and biases uniform in +-1/sqrt(fan_in)), as SB3's DQN starts;
     False: Keras' default (Glorot uniform, zero biases)."""
+    torch_adam: bool = False
+    """Adam as PyTorch (SB3's DQN) steps it: epsilon 1e-8 added to the bias-corrected sqrt(v)
+    (`networks.torch_adam`); False: Keras' Adam, epsilon 1e-7 outside the correction."""
     max_grad_norm: float | None = 10.0
     """Clip the global gradient norm to this; None does not clip."""
     scale_observations: bool = False
@@ -156,7 +159,10 @@ class DQN(OffPolicyAgent):
 
     def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
         c = self.config
-        adam = keras.optimizers.Adam(c.learning_rate, global_clipnorm=c.max_grad_norm)
+        if c.torch_adam:
+            adam = networks.torch_adam(c.learning_rate, global_clipnorm=c.max_grad_norm)
+        else:
+            adam = keras.optimizers.Adam(c.learning_rate, global_clipnorm=c.max_grad_norm)
         return {"optimizer": (adam, self.q_network.trainable_variables)}
 
     def _compile(self) -> None:

@@ -66,6 +66,27 @@ def scaled_to_bounds(x: keras.KerasTensor, space: gym.Space, name: str, owner: s
     return keras.layers.Rescaling(scale, offset=offset, name=name)(x)
 
 
+BFLOAT16_CPU_FLAGS = frozenset({"avx512_bf16", "amx_bf16"})
+"""CPU flags (Linux's /proc/cpuinfo names) of instructions that multiply bfloat16 natively."""
+
+
+def resolve_dtype_policy(policy: str, cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
+    """`policy`, except "auto": mixed_bfloat16 where the CPU multiplies bfloat16 natively, else float32.
+
+    Why: bfloat16 products made TD3's update loop 1.3-1.4x as fast on CPUs with AVX-512 BF16 or AMX, and
+    0.85-0.90x as fast on AVX2 ones, which convert every operand (README, DDPG and TD3). Read from
+    `cpuinfo` (Linux); where it cannot be read, float32.
+    """
+    if policy != "auto":
+        return policy
+    try:
+        lines = cpuinfo.read_text().splitlines()
+    except OSError:
+        return "float32"
+    flags = next((line.partition(":")[2].split() for line in lines if line.startswith("flags")), [])
+    return "mixed_bfloat16" if BFLOAT16_CPU_FLAGS.intersection(flags) else "float32"
+
+
 def observation_dtype(space: gym.Space) -> np.dtype:
     return np.dtype(np.int64) if isinstance(space, gym.spaces.Discrete) else np.dtype(np.float32)
 
@@ -168,6 +189,24 @@ def set_optimizer_arrays(
         slot.assign(value)
 
 
+TORCH_ADAM_EPSILON = 1e-8
+"""torch.optim.Adam's default epsilon (SB3's DQN keeps it)."""
+
+
+def torch_adam(learning_rate: float, global_clipnorm: float | None = None) -> keras.optimizers.Adam:
+    """Keras' Adam marked to step as PyTorch's: epsilon 1e-8 added to the bias-corrected sqrt(v).
+
+    Keras (TF's kernel) steps lr sqrt(1 - b2^t) / (1 - b1^t) m / (sqrt(v) + eps): its eps sits outside the
+    bias correction, so in the first updates a gradient below about eps / sqrt(1 - b2^t) (3e-6 at the first
+    step with Keras' 1e-7) moves its weight much less than a step of lr, where PyTorch moves every weight by
+    about lr. The same kernel gives PyTorch's step with eps_t = 1e-8 sqrt(1 - b2^t), which `apply_gradients`
+    passes for an optimiser made here (tests/test_optimizer.py: PyTorch's documented formula, to 1e-5).
+    """
+    adam = keras.optimizers.Adam(learning_rate, epsilon=TORCH_ADAM_EPSILON, global_clipnorm=global_clipnorm)
+    adam.epsilon_inside_correction = True
+    return adam
+
+
 def _fusable_adam(optimizer: keras.optimizers.Optimizer) -> bool:
     """Plain Adam: nothing of Keras' apply() beyond the step itself and global-norm clipping."""
     o = optimizer
@@ -189,7 +228,10 @@ def apply_gradients(optimizer: keras.optimizers.Optimizer, grads: list[Any], var
     and 0.60 s without (`bench/vs_sb3.py --only startup --baseline`, both trees in one run: the start-up
     table of bench/results.md). Other optimisers go through Keras unchanged.
     """
+    torch_epsilon = getattr(optimizer, "epsilon_inside_correction", False)
     if not _fusable_adam(optimizer):
+        if torch_epsilon:  # Keras' own step would put epsilon outside the bias correction
+            raise RuntimeError("an Adam made by torch_adam must be built before its first step")
         optimizer.apply_gradients(zip(grads, variables, strict=True))
         return
     if optimizer.global_clipnorm:
@@ -200,6 +242,8 @@ def apply_gradients(optimizer: keras.optimizers.Optimizer, grads: list[Any], var
     beta_2 = tf.constant(optimizer.beta_2, tf.float32)
     epsilon = tf.constant(optimizer.epsilon, tf.float32)
     beta_1_power, beta_2_power = tf.pow(beta_1, step), tf.pow(beta_2, step)  # once, for every variable
+    if torch_epsilon:  # PyTorch's placement of epsilon (`torch_adam`)
+        epsilon = epsilon * tf.sqrt(1.0 - beta_2_power)
     for grad, variable in zip(grads, variables, strict=True):
         index = optimizer._get_variable_index(variable)  # Keras' own slot variables for this weight
         tf.raw_ops.ResourceApplyAdam(
