@@ -1,6 +1,6 @@
 """Our DQN update against SB3's on the same weights and minibatches: how far apart the weights end up.
 
-    python bench/dqn_step_vs_sb3.py [--env MountainCar-v0] [--blocks 5] [--seed 5] [--keras-adam]
+    python bench/dqn_step_vs_sb3.py [--env MountainCar-v0] [--blocks 5] [--seed 1000] [--keras-adam]
 
 Builds our DQN with the env's preset (`torch_adam=True` unless --keras-adam) and SB3's DQN with rl-zoo3's
 hyperparameters (zoo.py), copies our initial weights into SB3's online and target networks, then feeds both
@@ -15,11 +15,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-
-BOX_LOW_HIGH = {
-    "MountainCar-v0": ([-1.2, -0.07], [0.6, 0.07]),
-    "CartPole-v1": ([-2.4, -3, -0.2, -3], [2.4, 3, 0.2, 3]),
-}
 
 
 def torch_weights(net: object) -> list[np.ndarray]:
@@ -43,9 +38,9 @@ def set_torch_weights(net: object, arrays: list[np.ndarray]) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="MountainCar-v0", choices=sorted(BOX_LOW_HIGH))
+    parser.add_argument("--env", default="MountainCar-v0", help="a DQN preset's env with Box observations")
     parser.add_argument("--blocks", type=int, default=5)
-    parser.add_argument("--seed", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=1000, help="both agents' seed and the minibatches'")
     parser.add_argument("--keras-adam", action="store_true", help="our default Adam instead of torch_adam")
     args = parser.parse_args()
 
@@ -69,9 +64,10 @@ def main() -> None:
         target.assign(online)
 
     c, rng = ours.config, np.random.default_rng(args.seed)
-    low, high = BOX_LOW_HIGH[args.env]
+    space = ours.observation_space  # its range, an unbounded side cut at +-3
+    low, high = np.clip(space.low, -3.0, 3.0), np.clip(space.high, -3.0, 3.0)
     block = (c.gradient_steps, c.batch_size)
-    obs = rng.uniform(low, high, (*block, len(low))).astype(np.float32)
+    obs = rng.uniform(low, high, (*block, *space.shape)).astype(np.float32)
     next_obs = (obs + rng.normal(0, 0.01, obs.shape)).astype(np.float32)
     actions = rng.integers(0, ours.n_actions, block).astype(np.int32)
     rewards = -np.ones(block, np.float32)

@@ -125,8 +125,9 @@ class DDPG(OffPolicyAgent):
     def _hidden_layers(self, x: keras.KerasTensor) -> keras.KerasTensor:
         """`hidden_0`, `hidden_1`, ...; the first stays float32: raw inputs are never rounded to bfloat16."""
         c = self.config
+        products = networks.resolve_dtype_policy(c.dtype_policy)  # "auto" reads the CPU's flags once
         for i, units in enumerate(c.hidden):
-            policy = "float32" if i == 0 else networks.resolve_dtype_policy(c.dtype_policy)
+            policy = "float32" if i == 0 else products
             x = networks.dense(units, c.activation, name=f"hidden_{i}", dtype=policy)(x)
         return x
 

@@ -159,10 +159,8 @@ class DQN(OffPolicyAgent):
 
     def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
         c = self.config
-        if c.torch_adam:
-            adam = networks.torch_adam(c.learning_rate, global_clipnorm=c.max_grad_norm)
-        else:
-            adam = keras.optimizers.Adam(c.learning_rate, global_clipnorm=c.max_grad_norm)
+        make = networks.torch_adam if c.torch_adam else keras.optimizers.Adam
+        adam = make(c.learning_rate, global_clipnorm=c.max_grad_norm)
         return {"optimizer": (adam, self.q_network.trainable_variables)}
 
     def _compile(self) -> None:
