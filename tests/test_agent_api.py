@@ -106,6 +106,9 @@ def test_hyperparameters_have_defaults_filled_in_and_are_json() -> None:
         "epsilon_end",
         "epsilon_decay_steps",
         "epsilon_decay_per_state",
+        "replay_updates",
+        "replay_stochastic_only",
+        "replay_buffer_size",
     }
 
 

@@ -10,7 +10,7 @@ import pytest
 import envs
 from agents import evaluate, preset
 from agents.deep.dqn import DQN, dqn_targets
-from agents.deep.replay import ReplayBuffer
+from agents.replay import ReplayBuffer
 
 FAST = dict(
     learning_starts=200,

@@ -26,7 +26,7 @@ from agents import config as cfg
 from agents.deep import networks
 from agents.deep.noise import make_noise
 from agents.deep.off_policy import OffPolicyAgent
-from agents.deep.replay import Batch
+from agents.replay import Batch
 
 
 @dataclass

@@ -22,7 +22,7 @@ from agents import saving
 from agents.base import check_space, linear_schedule
 from agents.deep import networks
 from agents.deep.off_policy import OffPolicyAgent
-from agents.deep.replay import Batch
+from agents.replay import Batch
 
 
 @dataclass

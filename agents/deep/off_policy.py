@@ -26,7 +26,7 @@ from agents import saving
 from agents.base import Agent
 from agents.deep import networks
 from agents.deep.fast_forward import FastForward
-from agents.deep.replay import Batch, ReplayBuffer
+from agents.replay import Batch, ReplayBuffer
 
 
 class OffPolicyAgent(Agent):

@@ -21,7 +21,7 @@ import tensorflow as tf
 from agents import config as cfg
 from agents.deep import networks
 from agents.deep.ddpg import DDPG, DDPGConfig
-from agents.deep.replay import Batch
+from agents.replay import Batch
 
 
 @dataclass

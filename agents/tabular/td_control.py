@@ -10,11 +10,15 @@ On termination X = 0; on truncation (time limit) the target still bootstraps fro
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from agents import config as cfg
+from agents import saving
 from agents.base import Agent, linear_schedule
+from agents.replay import ReplayBuffer
 from agents.tabular.common import Tables, visit_step_size
 
 
@@ -38,6 +42,16 @@ class TDConfig:
     """Env steps of the linear decay; 0 keeps epsilon_start throughout (unless epsilon_decay_per_state)."""
     epsilon_decay_per_state: float = 0.0
     """The decay lasts max(epsilon_decay_steps, this x n_states) steps: longer in bigger state spaces."""
+    replay_updates: int = 0
+    """After each env step, this many past transitions, drawn uniformly from all seen so far, are updated
+    again (experience replay; Dyna-Q's planning with the sample model): more from each env step where slip
+    makes the targets noisy. Off-policy targets only (Q-learning, Expected SARSA); 0: none."""
+    replay_stochastic_only: bool = False
+    """With replay_updates: replay only once some (s, a) has led to two different next states. A
+    deterministic env then pays nothing for replay: its targets carry no sampling noise to average, and the
+    presets reach its optimum without (bench/tabular_study.md). The buffer fills from the first step."""
+    replay_buffer_size: int = 200_000
+    """Transitions the replay buffer holds (agents.replay.ReplayBuffer); the oldest are overwritten."""
 
     def check(self) -> None:
         cfg.positive("TDConfig", learning_rate=self.learning_rate)
@@ -55,14 +69,20 @@ class TDConfig:
         )
         if self.epsilon_decay_steps < 0:
             raise ValueError(f"epsilon_decay_steps must be >= 0, got {self.epsilon_decay_steps}")
+        cfg.non_negative("TDConfig", replay_updates=self.replay_updates)
+        cfg.positive("TDConfig", replay_buffer_size=self.replay_buffer_size)
+
+
+UNSEEN, SEVERAL = -1, -2
+"""Markers of TDControl.outcomes beside a next state's index."""
 
 
 class TDControl(Tables, Agent):
     """Epsilon-greedy TD control over a Q-table; subclasses choose the bootstrap target."""
 
     Config = TDConfig
-    tables = ("q_table", "visits")
-    optional_tables = ("visits",)  # saves before visit counts ran with a constant step size
+    tables = ("q_table", "visits", "outcomes")
+    optional_tables = ("visits", "outcomes")  # saves of older versions: constant steps, no replay
     on_policy = False
     """True when the next action must be chosen before the update (SARSA)."""
 
@@ -75,6 +95,16 @@ class TDControl(Tables, Agent):
         c = self.config
         self.epsilon_decay = max(c.epsilon_decay_steps, round(c.epsilon_decay_per_state * self.n_states))
         """The length of the linear epsilon decay in env steps, for this state space."""
+        if c.replay_updates and self.on_policy:
+            raise ValueError(
+                f"{type(self).__name__}: replay_updates needs an off-policy target (q-learning, "
+                "expected-sarsa); an on-policy target's next action belongs to the policy that stored it"
+            )
+        self.replay_buffer = self._new_buffer() if c.replay_updates else None
+        """The last replay_buffer_size transitions, when replay_updates > 0."""
+        self.outcomes = np.full((self.n_states, self.n_actions), UNSEEN, np.int64)
+        """With replay_stochastic_only: each (s, a)'s one next state so far, UNSEEN, or SEVERAL."""
+        self._replaying = bool(c.replay_updates) and not c.replay_stochastic_only
 
     @property
     def epsilon(self) -> float:
@@ -104,6 +134,21 @@ class TDControl(Tables, Agent):
         obs, reward, terminated, truncated = self._step_env(a + self.action_space.start)
         s2 = int(obs) - self.observation_space.start
         a2 = self._behaviour(s2) if self.on_policy and not terminated else None
+        self._update(s, a, reward, s2, terminated, a2)
+        if self.config.replay_updates:
+            self.replay_buffer.add(s, a, reward, s2, terminated)
+            if not self._replaying:
+                self._replaying = self._second_outcome(s, a, s2)
+            if self._replaying:
+                self._replay(self.config.replay_updates)
+        self._obs, self._next_action = s2, a2
+        if terminated or truncated:
+            self._obs = None
+            return self._finished_episode()
+        return []
+
+    def _update(self, s: int, a: int, reward: float, s2: int, terminated: bool, a2: int | None) -> None:
+        """Q(s,a) += alpha_n (target - Q(s,a)), alpha_n from the entry's update count n."""
         c = self.config
         target = reward if terminated else reward + c.gamma * self._bootstrap(s2, a2)
         row, visits = self.q_table[s], self.visits[s]  # views: one numpy index each on this hot path
@@ -111,11 +156,55 @@ class TDControl(Tables, Agent):
         visits[a] = n
         alpha = visit_step_size(c.learning_rate, n, c.learning_rate_decay, c.learning_rate_decay_start)
         row[a] += alpha * (target - row[a])
-        self._obs, self._next_action = s2, a2
-        if terminated or truncated:
-            self._obs = None
-            return self._finished_episode()
-        return []
+
+    def _second_outcome(self, s: int, a: int, s2: int) -> bool:
+        """Record s2 as an outcome of (s, a); True when (s, a) has now led to two different next states."""
+        seen = int(self.outcomes[s, a])
+        if seen == UNSEEN:
+            self.outcomes[s, a] = s2
+        elif seen != s2:
+            self.outcomes[s, a] = SEVERAL
+        return bool(self.outcomes[s, a] == SEVERAL)
+
+    def _replay(self, count: int) -> None:
+        """`count` stored transitions, drawn uniformly with replacement, updated again against today's Q.
+
+        A stored (s, a, r, s') is a sample of the env's P(.|s, a) whenever it was taken, so an off-policy
+        target may use it again; its update counts as a visit, so the step sizes keep averaging. One at a
+        time, as the env step's own update: a batch would add up the steps of repeated entries.
+        """
+        batch = self.replay_buffer.gather(self.replay_buffer.sample_indices((count,), self.rng))
+        for s, a, reward, s2, terminated in zip(*(field.tolist() for field in batch), strict=True):
+            self._update(s, a, reward, s2, terminated > 0, None)
+
+    # ---- saving: the replay buffer beside the tables ---------------------------------------------
+    def _save(self, folder: Path) -> None:
+        super()._save(folder)
+        if self.config.replay_updates:
+            np.savez(folder / "replay.npz", **self.replay_buffer.state())
+
+    @classmethod
+    def _read_state(cls, folder: Path) -> dict[str, Any]:
+        state = super()._read_state(folder)
+        if (folder / "replay.npz").is_file():
+            state["replay"] = saving.load_npz(folder / "replay.npz")
+        return state
+
+    def _set_state(self, state: dict[str, Any]) -> None:
+        """The tables, and with replay_updates the buffer (checked before anything is installed)."""
+        replay = state.pop("replay", None)
+        if self.config.replay_updates:
+            if replay is None:
+                raise ValueError("replay.npz is missing: the save has replay_updates but no replay buffer")
+            staged = self._new_buffer()
+            staged.set_state(replay)
+        super()._set_state(state)
+        if self.config.replay_updates:
+            self.replay_buffer = staged
+            self._replaying = not self.config.replay_stochastic_only or bool((self.outcomes == SEVERAL).any())
+
+    def _new_buffer(self) -> ReplayBuffer:
+        return ReplayBuffer(self.config.replay_buffer_size, (), np.int64, (), np.int64)
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         states = obs - self.observation_space.start

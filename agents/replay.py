@@ -1,4 +1,7 @@
-"""Experience replay: a preallocated numpy ring buffer, cheap to fill one transition at a time."""
+"""Experience replay: a preallocated numpy ring buffer, cheap to fill one transition at a time.
+
+Numpy only, shared by the deep off-policy agents (DQN, DDPG, TD3) and tabular TD control's replay_updates.
+"""
 
 from __future__ import annotations
 

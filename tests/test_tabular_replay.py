@@ -1,0 +1,109 @@
+"""Tabular TD control with replay_updates: past transitions updated again, saved with the tables.
+
+Replay is Dyna-Q's planning with the sample model (Sutton & Barto 8.2): the buffer's transitions are samples
+of the env's P(.|s, a), so an off-policy target may use them again. bench/tabular_study.md has what it
+does at slip 0.1.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs
+from agents import ExpectedSarsa, QLearning, Sarsa, make_agent
+from agents.tabular.td_control import SEVERAL
+
+MAZE = "RobotMaze-v0"
+
+
+def test_every_step_adds_one_transition_and_that_many_replayed_updates() -> None:
+    agent = QLearning(MAZE, seed=0, replay_updates=3).learn(500)
+    assert len(agent.replay_buffer) == 500
+    assert int(agent.visits.sum()) == 500 * (1 + 3)  # each replayed update counts as a visit
+    plain = QLearning(MAZE, seed=0).learn(500)
+    assert plain.replay_buffer is None and int(plain.visits.sum()) == 500
+
+
+def test_the_buffer_holds_what_the_env_gave() -> None:
+    agent = ExpectedSarsa(MAZE, seed=1, replay_updates=1, replay_buffer_size=50).learn(120)
+    buf = agent.replay_buffer
+    assert len(buf) == 50 and buf.pos == 120 % 50  # the oldest 70 were overwritten
+    base = gym.make(MAZE).unwrapped
+    for s, a, r, s2, t in zip(buf.obs, buf.actions, buf.rewards, buf.next_obs, buf.terminated, strict=True):
+        outcomes = {(int(n), float(rew), bool(term)) for _, n, rew, term in base.P[int(s)][int(a)]}
+        assert (int(s2), float(r), bool(t)) in outcomes
+
+
+def test_on_policy_sarsa_refuses_replay() -> None:
+    with pytest.raises(ValueError, match="replay_updates needs an off-policy target"):
+        Sarsa(MAZE, replay_updates=2)
+    with pytest.raises(ValueError, match="replay_updates must be >= 0"):
+        QLearning(MAZE, replay_updates=-1)
+
+
+def test_two_loads_of_one_save_replay_alike(tmp_path) -> None:
+    QLearning(MAZE, seed=2, replay_updates=4).learn(3000).save(tmp_path / "s")
+    assert (tmp_path / "s" / "replay.npz").is_file()
+    a = QLearning.load(tmp_path / "s")
+    assert len(a.replay_buffer) == 3000
+    b = QLearning.load(tmp_path / "s")
+    a.learn(2000)
+    b.learn(2000)
+    np.testing.assert_array_equal(a.q_table, b.q_table)
+    np.testing.assert_array_equal(a.replay_buffer.obs, b.replay_buffer.obs)
+    assert a.episode_returns == b.episode_returns
+
+
+def test_a_save_without_its_replay_buffer_fails_to_load(tmp_path) -> None:
+    QLearning(MAZE, seed=3, replay_updates=2).learn(400).save(tmp_path / "s")
+    (tmp_path / "s" / "replay.npz").unlink()
+    with pytest.raises(ValueError, match=r"replay\.npz is missing"):
+        QLearning.load(tmp_path / "s")
+    (tmp_path / "s" / "replay.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="corrupt"):
+        QLearning.load(tmp_path / "s")
+
+
+def test_same_seed_same_replayed_tables() -> None:
+    a = QLearning(MAZE, seed=5, replay_updates=2).learn(2000)
+    b = QLearning(MAZE, seed=5, replay_updates=2).learn(2000)
+    np.testing.assert_array_equal(a.q_table, b.q_table)
+
+
+def test_stochastic_only_replay_waits_for_a_second_outcome(tmp_path) -> None:
+    """On the deterministic default maze it changes nothing; with slip it starts once a slip is seen."""
+    plain = QLearning(MAZE, seed=4).learn(3000)
+    waiting = QLearning(MAZE, seed=4, replay_updates=8, replay_stochastic_only=True).learn(3000)
+    np.testing.assert_array_equal(waiting.q_table, plain.q_table)
+    assert len(waiting.replay_buffer) == 3000 and not (waiting.outcomes == SEVERAL).any()
+
+    slippery = gym.make(MAZE, slip=0.1)
+    agent = QLearning(slippery, seed=4, replay_updates=8, replay_stochastic_only=True).learn(3000)
+    assert (agent.outcomes == SEVERAL).any()
+    replayed = int(agent.visits.sum()) - 3000
+    assert 0 < replayed < 3000 * 8 and replayed % 8 == 0  # replaying since the first slip, 8 a step
+    agent.save(tmp_path / "s")
+    loaded = QLearning.load(tmp_path / "s", env=slippery)
+    np.testing.assert_array_equal(loaded.outcomes, agent.outcomes)
+    before = int(loaded.visits.sum())
+    loaded.learn(10)
+    assert int(loaded.visits.sum()) == before + 10 * 9  # still replaying after the load
+
+
+@pytest.mark.slow  # the study's budget of 50k steps, replaying 32 a step (about 10 s)
+def test_the_preset_replays_its_way_to_within_one_percent_at_slip() -> None:
+    """Report map 1725 (4x5, slip 0.1): the preset is within 1 % of V*, and the same without replay is not
+    (bench/tabular_study.md, round 7: 113 against 95 of report maps 1720-1839)."""
+    env = gym.make(MAZE, random_map=[4, 5], map_seed=1725, slip=0.1)
+    base = env.unwrapped
+    v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
+
+    def gap(**overrides: object) -> float:
+        agent = make_agent("q-learning", env, seed=1725, **overrides).learn(50_000)
+        greedy = np.asarray(agent.predict(np.arange(base.observation_space.n), deterministic=True))
+        return float(v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state])
+
+    assert gap() <= 0.01 * abs(v_star)
+    assert gap(replay_updates=0) > 0.01 * abs(v_star)
