@@ -43,9 +43,10 @@ class TDConfig:
     epsilon_decay_per_state: float = 0.0
     """The decay lasts max(epsilon_decay_steps, this x n_states) steps: longer in bigger state spaces."""
     replay_updates: int = 0
-    """After each env step, this many past transitions, drawn uniformly from all seen so far, are updated
+    """After each env step, this many past transitions, drawn uniformly from the replay buffer, are updated
     again (experience replay; Dyna-Q's planning with the sample model): more from each env step where slip
-    makes the targets noisy. Off-policy targets only (Q-learning, Expected SARSA); 0: none."""
+    makes the targets noisy. Off-policy targets only (Q-learning, Expected SARSA); 0: none. The buffer
+    keeps rewards in float32, exact for the maze's integer rewards."""
     replay_stochastic_only: bool = False
     """With replay_updates: replay only once some (s, a) has led to two different next states. A
     deterministic env then pays nothing for replay: its targets carry no sampling noise to average, and the
