@@ -105,7 +105,8 @@ class TDControl(Tables, Agent):
         """The last replay_buffer_size transitions, when replay_updates > 0."""
         self.outcomes = np.full((self.n_states, self.n_actions), UNSEEN, np.int64)
         """With replay_stochastic_only: each (s, a)'s one next state so far, UNSEEN, or SEVERAL."""
-        self._replaying = bool(c.replay_updates) and not c.replay_stochastic_only
+        self._replaying = self._replay_started()
+        """Cached `_replay_started()`, read every step."""
 
     @property
     def epsilon(self) -> float:
@@ -136,11 +137,10 @@ class TDControl(Tables, Agent):
         s2 = int(obs) - self.observation_space.start
         a2 = self._behaviour(s2) if self.on_policy and not terminated else None
         self._update(s, a, reward, s2, terminated, a2)
-        if self.config.replay_updates:
+        if self.replay_buffer is not None:
             self.replay_buffer.add(s, a, reward, s2, terminated)
-            if not self._replaying:
-                self._replaying = self._second_outcome(s, a, s2)
-            if self._replaying:
+            if self._replaying or self._second_outcome(s, a, s2):
+                self._replaying = True
                 self._replay(self.config.replay_updates)
         self._obs, self._next_action = s2, a2
         if terminated or truncated:
@@ -158,14 +158,24 @@ class TDControl(Tables, Agent):
         alpha = visit_step_size(c.learning_rate, n, c.learning_rate_decay, c.learning_rate_decay_start)
         row[a] += alpha * (target - row[a])
 
+    def _replay_started(self) -> bool:
+        """Replay is on, and with replay_stochastic_only some (s, a) has already led to two next states."""
+        c = self.config
+        stochastic = bool((self.outcomes == SEVERAL).any())
+        return bool(c.replay_updates) and (stochastic or not c.replay_stochastic_only)
+
     def _second_outcome(self, s: int, a: int, s2: int) -> bool:
-        """Record s2 as an outcome of (s, a); True when (s, a) has now led to two different next states."""
+        """Record s2 as an outcome of (s, a); True when (s, a) has now led to two different next states.
+
+        Called only until the first True, so no entry is SEVERAL yet."""
         seen = int(self.outcomes[s, a])
         if seen == UNSEEN:
             self.outcomes[s, a] = s2
-        elif seen != s2:
-            self.outcomes[s, a] = SEVERAL
-        return bool(self.outcomes[s, a] == SEVERAL)
+            return False
+        if seen == s2:
+            return False
+        self.outcomes[s, a] = SEVERAL
+        return True
 
     def _replay(self, count: int) -> None:
         """`count` stored transitions, drawn uniformly with replacement, updated again against today's Q.
@@ -202,7 +212,7 @@ class TDControl(Tables, Agent):
         super()._set_state(state)
         if self.config.replay_updates:
             self.replay_buffer = staged
-            self._replaying = not self.config.replay_stochastic_only or bool((self.outcomes == SEVERAL).any())
+        self._replaying = self._replay_started()
 
     def _new_buffer(self) -> ReplayBuffer:
         return ReplayBuffer(self.config.replay_buffer_size, (), np.int64, (), np.int64)
