@@ -109,6 +109,7 @@ def test_hyperparameters_have_defaults_filled_in_and_are_json() -> None:
         "replay_updates",
         "replay_stochastic_only",
         "replay_buffer_size",
+        "replay_expected",
     }
 
 

@@ -92,18 +92,28 @@ def test_stochastic_only_replay_waits_for_a_second_outcome(tmp_path) -> None:
     assert int(loaded.visits.sum()) == before + 10 * 9  # still replaying after the load
 
 
-@pytest.mark.slow  # the study's budget of 50k steps, replaying 32 a step (about 10 s)
-def test_the_preset_replays_its_way_to_within_one_percent_at_slip() -> None:
-    """Report map 1725 (4x5, slip 0.1): the preset is within 1 % of V*, and the same without replay is not
-    (bench/tabular_study.md, round 7: 113 against 95 of report maps 1720-1839)."""
-    env = gym.make(MAZE, random_map=[4, 5], map_seed=1725, slip=0.1)
+@pytest.mark.slow  # the study's budget of 50k steps, replaying 32 a step (about 10 s a run)
+@pytest.mark.parametrize(
+    ("map_seed", "size", "learns", "misses"),
+    [
+        # round 7: sample replay within 1 %, no replay not (113 against 95 of report maps 1720-1839)
+        (1725, [4, 5], {"replay_expected": False}, {"replay_updates": 0}),
+        # round 8: the preset's expected replay reaches V*, where sample replay loops (17.4 against 33.5)
+        (1771, [5, 10], {}, {"replay_expected": False}),
+    ],
+)
+def test_replay_learns_what_less_replay_misses_at_slip(
+    map_seed: int, size: list[int], learns: dict, misses: dict
+) -> None:
+    """Report maps at slip 0.1, the q-learning preset with the overrides: within 1 % of V* or not."""
+    env = gym.make(MAZE, random_map=size, map_seed=map_seed, slip=0.1)
     base = env.unwrapped
     v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
 
     def gap(**overrides: object) -> float:
-        agent = make_agent("q-learning", env, seed=1725, **overrides).learn(50_000)
+        agent = make_agent("q-learning", env, seed=map_seed, **overrides).learn(50_000)
         greedy = np.asarray(agent.predict(np.arange(base.observation_space.n), deterministic=True))
         return float(v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state])
 
-    assert gap() <= 0.01 * abs(v_star)
-    assert gap(replay_updates=0) > 0.01 * abs(v_star)
+    assert gap(**learns) <= 0.01 * abs(v_star)
+    assert gap(**misses) > 0.01 * abs(v_star)

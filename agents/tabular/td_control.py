@@ -20,6 +20,7 @@ from agents import saving
 from agents.base import Agent, linear_schedule
 from agents.replay import ReplayBuffer
 from agents.tabular.common import Tables, visit_step_size
+from agents.tabular.model import EmpiricalModel
 
 
 @dataclass
@@ -44,15 +45,22 @@ class TDConfig:
     """The decay lasts max(epsilon_decay_steps, this x n_states) steps: longer in bigger state spaces."""
     replay_updates: int = 0
     """After each env step, this many past transitions, drawn uniformly from the replay buffer, are updated
-    again (experience replay; Dyna-Q's planning with the sample model): more from each env step where slip
-    makes the targets noisy. Off-policy targets only (Q-learning, Expected SARSA); 0: none. The buffer
-    keeps rewards in float32, exact for the maze's integer rewards."""
+    again (experience replay; Dyna-Q's planning with the sample model), or with replay_expected this many
+    seen pairs from the empirical model: more from each env step where slip makes the targets noisy.
+    Off-policy targets only (Q-learning, Expected SARSA); 0: none. The buffer keeps rewards in float32,
+    exact for the maze's integer rewards."""
     replay_stochastic_only: bool = False
     """With replay_updates: replay only once some (s, a) has led to two different next states. A
     deterministic env then pays nothing for replay: its targets carry no sampling noise to average, and the
-    presets reach its optimum without (bench/tabular_study.md). The buffer fills from the first step."""
+    presets reach its optimum without (bench/tabular_study.md). Buffer or model fill from the first step."""
     replay_buffer_size: int = 200_000
     """Transitions the replay buffer holds (agents.replay.ReplayBuffer); the oldest are overwritten."""
+    replay_expected: bool = False
+    """With replay_updates: each replayed update draws a seen (s, a) uniformly (Dyna-Q) and sets Q(s, a) to
+    its target's expectation over every outcome stored for it (`EmpiricalModel`, S&B 8.5's expected
+    update), in place of one stored transition's sample update. No sampling noise and no step size: a
+    sample update's decaying alpha cannot both average slip noise and forget the early, wrong bootstraps
+    (bench/tabular_study.md, round 8). Keeps counts, not transitions: no buffer."""
 
     def check(self) -> None:
         cfg.positive("TDConfig", learning_rate=self.learning_rate)
@@ -101,8 +109,13 @@ class TDControl(Tables, Agent):
                 f"{type(self).__name__}: replay_updates needs an off-policy target (q-learning, "
                 "expected-sarsa); an on-policy target's next action belongs to the policy that stored it"
             )
-        self.replay_buffer = self._new_buffer() if c.replay_updates else None
-        """The last replay_buffer_size transitions, when replay_updates > 0."""
+        sampled = c.replay_updates and not c.replay_expected
+        self.replay_buffer = self._new_buffer() if sampled else None
+        """The last replay_buffer_size transitions, when replay_updates > 0 and not replay_expected."""
+        self.empirical_model = (
+            EmpiricalModel(self.n_actions) if c.replay_updates and c.replay_expected else None
+        )
+        """Every seen (s, a)'s outcomes, counted, with replay_expected."""
         self.outcomes = np.full((self.n_states, self.n_actions), UNSEEN, np.int64)
         """With replay_stochastic_only: each (s, a)'s one next state so far, UNSEEN, or SEVERAL."""
         self._replaying = self._replay_started()
@@ -136,12 +149,18 @@ class TDControl(Tables, Agent):
         obs, reward, terminated, truncated = self._step_env(a + self.action_space.start)
         s2 = int(obs) - self.observation_space.start
         a2 = self._behaviour(s2) if self.on_policy and not terminated else None
-        self._update(s, a, reward, s2, terminated, a2)
-        if self.replay_buffer is not None:
-            self.replay_buffer.add(s, a, reward, s2, terminated)
-            if self._replaying or self._second_outcome(s, a, s2):
-                self._replaying = True
-                self._replay(self.config.replay_updates)
+        memory = self.replay_buffer if self.empirical_model is None else self.empirical_model
+        if memory is not None:
+            memory.add(s, a, reward, s2, terminated)
+        if self.empirical_model is not None and self._replaying:
+            # the env step's own update is the model's too: a sample update left in the final table would
+            # be the one noisy entry of an otherwise expected one
+            self._expected_update(s * self.n_actions + a)
+        else:
+            self._update(s, a, reward, s2, terminated, a2)
+        if memory is not None and (self._replaying or self._second_outcome(s, a, s2)):
+            self._replaying = True
+            self._replay(self.config.replay_updates)
         self._obs, self._next_action = s2, a2
         if terminated or truncated:
             self._obs = None
@@ -178,6 +197,24 @@ class TDControl(Tables, Agent):
         return True
 
     def _replay(self, count: int) -> None:
+        """With replay_expected, `count` seen pairs, each set to its expected target (not counted as visits:
+        there is no step size); otherwise `count` stored transitions' sample updates."""
+        if self.empirical_model is None:
+            return self._replay_sampled(count)
+        for pair in self.empirical_model.draw(count, self.rng):
+            self._expected_update(pair)
+
+    def _expected_update(self, pair: int) -> None:
+        """Q(s, a) = the mean over the stored outcomes of r + gamma * X(s'), pair = s * n_actions + a."""
+        gamma, total, value = self.config.gamma, 0, 0.0
+        for key, (n, reward_sum) in self.empirical_model.outcomes[pair].items():
+            s2, terminated = divmod(key, 2)
+            value += reward_sum if terminated else reward_sum + n * gamma * self._bootstrap(s2, None)
+            total += n
+        s, a = divmod(pair, self.n_actions)
+        self.q_table[s, a] = value / total
+
+    def _replay_sampled(self, count: int) -> None:
         """`count` stored transitions, drawn uniformly with replacement, updated again against today's Q.
 
         A stored (s, a, r, s') is a sample of the env's P(.|s, a) whenever it was taken, so an off-policy
@@ -188,29 +225,38 @@ class TDControl(Tables, Agent):
         for s, a, reward, s2, terminated in zip(*(field.tolist() for field in batch), strict=True):
             self._update(s, a, reward, s2, terminated > 0, None)
 
-    # ---- saving: the replay buffer beside the tables ---------------------------------------------
+    # ---- saving: the replay buffer (or the empirical model) beside the tables ---------------------
     def _save(self, folder: Path) -> None:
         super()._save(folder)
-        if self.config.replay_updates:
+        if self.replay_buffer is not None:
             np.savez(folder / "replay.npz", **self.replay_buffer.state())
+        if self.empirical_model is not None:
+            np.savez(folder / "model.npz", **self.empirical_model.state())
 
     @classmethod
     def _read_state(cls, folder: Path) -> dict[str, Any]:
         state = super()._read_state(folder)
-        if (folder / "replay.npz").is_file():
-            state["replay"] = saving.load_npz(folder / "replay.npz")
+        for name in ("replay.npz", "model.npz"):
+            if (folder / name).is_file():
+                state[name] = saving.load_npz(folder / name)
         return state
 
     def _set_state(self, state: dict[str, Any]) -> None:
-        """The tables, and with replay_updates the buffer (checked before anything is installed)."""
-        replay = state.pop("replay", None)
-        if self.config.replay_updates:
-            if replay is None:
-                raise ValueError("replay.npz is missing: the save has replay_updates but no replay buffer")
+        """The tables, and with replay_updates the buffer or model (checked before anything is installed)."""
+        memories = {name: state.pop(name, None) for name in ("replay.npz", "model.npz")}
+        name = "model.npz" if self.empirical_model is not None else "replay.npz"
+        if self.config.replay_updates and memories[name] is None:
+            raise ValueError(f"{name} is missing: the save has replay_updates but not its {name}")
+        if self.empirical_model is not None:
+            staged = EmpiricalModel(self.n_actions)
+            staged.set_state(memories[name], self.n_states)
+        elif self.replay_buffer is not None:
             staged = self._new_buffer()
-            staged.set_state(replay)
+            staged.set_state(memories[name])
         super()._set_state(state)
-        if self.config.replay_updates:
+        if self.empirical_model is not None:
+            self.empirical_model = staged
+        elif self.replay_buffer is not None:
             self.replay_buffer = staged
         self._replaying = self._replay_started()
 
