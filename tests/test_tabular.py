@@ -112,9 +112,10 @@ class _TablePolicy:
 
 def test_expected_value_under_epsilon_greedy_splits_greedy_mass_among_ties() -> None:
     # eps 0.2 over 4 actions: 0.05 each, plus 0.8 shared by the two tied maxima (0.4 each).
-    q = np.array([1.0, 3.0, 3.0, -1.0])
+    q = [1.0, 3.0, 3.0, -1.0]
     assert expected_value(q, 0.2) == pytest.approx(0.05 * 1 + 0.45 * 3 + 0.45 * 3 + 0.05 * -1)
-    assert expected_value(q, 0.0) == pytest.approx(3.0)
+    assert expected_value(q, 0.0) == 3.0  # exactly the max: the greedy target, no rounding of shares
+    assert expected_value([2.0, 5.0], 0.5) == pytest.approx(0.75 * 5 + 0.25 * 2)
 
 
 def test_linear_schedule() -> None:

@@ -16,6 +16,7 @@ from agents import ExpectedSarsa, QLearning, Sarsa, make_agent
 from agents.tabular.td_control import SEVERAL
 
 MAZE = "RobotMaze-v0"
+OPTIMISM_ONLY = {"epsilon_start": 0.0, "epsilon_decay_steps": 0, "epsilon_decay_per_state": 0.0}
 
 
 def test_every_step_adds_one_transition_and_that_many_replayed_updates() -> None:
@@ -36,11 +37,42 @@ def test_the_buffer_holds_what_the_env_gave() -> None:
         assert (int(s2), float(r), bool(t)) in outcomes
 
 
-def test_on_policy_sarsa_refuses_replay() -> None:
-    with pytest.raises(ValueError, match="replay_updates needs an off-policy target"):
-        Sarsa(MAZE, replay_updates=2)
+def test_negative_replay_is_refused() -> None:
     with pytest.raises(ValueError, match="replay_updates must be >= 0"):
         QLearning(MAZE, replay_updates=-1)
+
+
+def test_a_replayed_sarsa_target_draws_its_next_action_from_todays_policy() -> None:
+    uniform = Sarsa(MAZE, seed=0, epsilon_start=1.0, epsilon_decay_steps=0)  # epsilon 1 throughout
+    uniform.q_table[5] = [1.0, 2.0, 3.0, 4.0]
+    draws = [uniform._bootstrap(5, None) for _ in range(4000)]
+    assert all(900 < draws.count(q) < 1100 for q in (1.0, 2.0, 3.0, 4.0))  # each action a quarter
+    assert uniform._bootstrap(5, 0) == 1.0  # the env step's own target: the next action it will take
+    greedy = Sarsa(MAZE, seed=0, epsilon_start=0.0, epsilon_end=0.0, epsilon_decay_steps=0)
+    greedy.q_table[5] = [1.0, 4.0, 3.0, 4.0]
+    assert {greedy._bootstrap(5, None) for _ in range(50)} == {4.0}  # greedy: the max, whichever tie
+
+
+@pytest.mark.parametrize("expected", [False, True])
+def test_sarsa_replays_with_its_policy_of_the_moment(expected: bool) -> None:
+    """SARSA replays: on the default maze its preset (epsilon 0, so a replayed target is greedy) reaches
+    the optimum in 2,000 steps with 8 replays a step (seeds 0-4 alike), and not without (4,000 needed)."""
+    env = gym.make(MAZE)
+    base = env.unwrapped
+    v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
+
+    def gap(**overrides: object) -> float:
+        agent = make_agent("sarsa", env, seed=0, **overrides).learn(2000)
+        greedy = np.asarray(agent.predict(np.arange(base.observation_space.n), deterministic=True))
+        return float(v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state])
+
+    assert gap(replay_updates=8, replay_expected=expected, replay_stochastic_only=False) == pytest.approx(
+        0.0, abs=1e-9
+    )
+    assert gap(replay_updates=0) > 1.0
+    replaying = Sarsa(MAZE, seed=0, replay_updates=3, replay_expected=expected).learn(200)
+    # sample updates count as visits; expected ones (the env step's own too, replaying from the start) do not
+    assert int(replaying.visits.sum()) == (0 if expected else 200 * 4)
 
 
 def test_two_loads_of_one_save_replay_alike(tmp_path) -> None:
@@ -94,24 +126,28 @@ def test_stochastic_only_replay_waits_for_a_second_outcome(tmp_path) -> None:
 
 @pytest.mark.slow  # the study's budget of 50k steps, replaying 32 a step (about 10 s a run)
 @pytest.mark.parametrize(
-    ("map_seed", "size", "learns", "misses"),
+    ("name", "map_seed", "size", "learns", "misses"),
     [
         # round 7: sample replay within 1 %, no replay not (113 against 95 of report maps 1720-1839)
-        (1725, [4, 5], {"replay_expected": False}, {"replay_updates": 0}),
+        ("q-learning", 1725, [4, 5], {"replay_expected": False}, {"replay_updates": 0}),
         # round 8: the preset's expected replay reaches V*, where sample replay loops (17.4 against 33.5)
-        (1771, [5, 10], {}, {"replay_expected": False}),
+        ("q-learning", 1771, [5, 10], {}, {"replay_expected": False}),
+        # round 9: SARSA's preset replays (88 against 48 of report maps 2200-2319); 42.8 short without
+        ("sarsa", 2302, [4, 6], {}, {"replay_updates": 0}),
+        # round 9: Expected SARSA's epsilon 1 -> 0 finds what optimism alone (rule X2) misses by 20.8
+        ("expected-sarsa", 2476, [6, 4], {}, {**OPTIMISM_ONLY, "replay_stochastic_only": True}),
     ],
 )
 def test_replay_learns_what_less_replay_misses_at_slip(
-    map_seed: int, size: list[int], learns: dict, misses: dict
+    name: str, map_seed: int, size: list[int], learns: dict, misses: dict
 ) -> None:
-    """Report maps at slip 0.1, the q-learning preset with the overrides: within 1 % of V* or not."""
+    """Report maps at slip 0.1, the preset with the overrides: within 1 % of V* or not."""
     env = gym.make(MAZE, random_map=size, map_seed=map_seed, slip=0.1)
     base = env.unwrapped
     v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
 
     def gap(**overrides: object) -> float:
-        agent = make_agent("q-learning", env, seed=map_seed, **overrides).learn(50_000)
+        agent = make_agent(name, env, seed=map_seed, **overrides).learn(50_000)
         greedy = np.asarray(agent.predict(np.arange(base.observation_space.n), deterministic=True))
         return float(v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state])
 

@@ -6,7 +6,10 @@ termination), and that one scalar drives both:
     V(s)    += critic_learning_rate * delta    (times critic_positive_step if delta > 0, see below)
     p(s, a) += actor_learning_rate  * delta * c,   c = 1 ("plain") or 1 - pi(s, a) ("inverse"),
 the inverse factor floored at 1/2 (see `inverse_credit` for why).
-With trace_decay = lambda > 0 both updates are spread over eligibility traces instead.
+With trace_decay = lambda > 0 both updates are spread over eligibility traces instead. With
+planning_updates > 0, once the env has slipped, both are driven by the expected TD error over an empirical
+model of the counted outcomes instead, for the env step's pair and for that many seen pairs a step (Dyna,
+S&B 8.2; `_expected_update`).
 
 Why the RobotMaze preset starts the critic at 100 with a slow critic (0.03) and a faster actor (0.1):
 while V(s) moves from V0 to V^pi(s), the TD errors at s sum to about (V^pi - V0) / alpha, and plain credit
@@ -31,14 +34,17 @@ discount the env's risk instead (why the gate: round 5's tuning runs at slip 0.1
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Literal
+from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 
 from agents import config as cfg
 from agents.base import Agent
 from agents.tabular.common import Tables, visit_step_size
+from agents.tabular.model import MODEL_FILE, EmpiricalModel, read_model, staged_model
 
 
 @dataclass
@@ -61,6 +67,11 @@ class TabularActorCriticConfig:
     """lambda of the eligibility traces of actor and critic; 0 is the one-step method."""
     critic_positive_step: float = 1.0
     """m: a positive TD error moves V(s) by critic_learning_rate * m * delta, where (s, a) never slipped."""
+    planning_updates: int = 0
+    """Dyna planning once some (s, a) has led to two next states (slip): after each env step this many
+    seen pairs, drawn uniformly from an empirical model of the counted outcomes (`EmpiricalModel`), get an
+    expected update (`_expected_update`), and so does the env step's own pair. 0: none; a deterministic
+    env never starts it. Needs trace_decay 0."""
 
     def check(self) -> None:
         name = "TabularActorCriticConfig"
@@ -73,6 +84,9 @@ class TabularActorCriticConfig:
                 f"{name}: critic_positive_step {self.critic_positive_step} needs trace_decay 0 "
                 f"(got {self.trace_decay}); set critic_positive_step=1.0 to use traces"
             )
+        cfg.non_negative(name, planning_updates=self.planning_updates)
+        if self.planning_updates and self.trace_decay > 0:
+            raise ValueError(f"{name}: planning_updates {self.planning_updates} needs trace_decay 0")
         cfg.in_unit_interval(
             name,
             gamma=self.gamma,
@@ -128,6 +142,10 @@ class TabularActorCritic(Tables, Agent):
         self.stochastic = np.zeros((self.n_states, self.n_actions), bool)
         """True once (s, a) has led to two different next states (slip): its critic steps alpha both ways."""
         self._obs: int | None = None
+        self.empirical_model = EmpiricalModel(self.n_actions) if self.config.planning_updates else None
+        """Every seen (s, a)'s outcomes, counted, with planning_updates."""
+        self._planning = False
+        """Planning has started: planning_updates and some (s, a) seen to slip (`stochastic`)."""
         if self.config.trace_decay > 0:
             self._actor_trace = np.zeros_like(self.preferences)
             self._critic_trace = np.zeros_like(self.values)
@@ -139,7 +157,7 @@ class TabularActorCritic(Tables, Agent):
     def _step(self) -> list[tuple[float, int]]:
         c = self.config
         if self._obs is None:
-            self._obs = int(self._reset_env()) - self.observation_space.start
+            self._obs = int(self._reset_env() - self.observation_space.start)
             if c.trace_decay > 0:
                 self._actor_trace[:] = 0.0
                 self._critic_trace[:] = 0.0
@@ -147,13 +165,33 @@ class TabularActorCritic(Tables, Agent):
         pi = self.policy(s)
         a = draw(pi, self.rng.random())
         obs, reward, terminated, truncated = self._step_env(a + self.action_space.start)
-        s2 = int(obs) - self.observation_space.start
+        s2 = int(obs - self.observation_space.start)  # a Python int: the model's keys, and faster
+        if self.empirical_model is not None:
+            self.empirical_model.add(s, a, reward, s2, terminated)
+        if self._planning:
+            self.visits[s] += 1
+            self._expected_update(s * self.n_actions + a)
+            self._plan(c.planning_updates)
+        else:
+            self._sample_update(s, a, pi, reward, s2, terminated)
+        self._obs = s2
+        if terminated or truncated:
+            self._obs = None
+            return self._finished_episode()
+        return []
+
+    def _sample_update(
+        self, s: int, a: int, pi: np.ndarray, reward: float, s2: int, terminated: bool
+    ) -> None:
+        """The one-step (or traced) update from the TD error of the transition just made."""
+        c = self.config
         delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
         credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a])
         n = int(self.visits[s]) + 1  # a Python int: numpy scalar arithmetic costs microseconds a step
         self.visits[s] = n
         alpha = visit_step_size(c.critic_learning_rate, n, c.critic_learning_rate_decay)
-        up = self._critic_factor(s, a, s2, delta) if c.critic_positive_step != 1.0 else 1.0  # one-step only
+        tracked = c.critic_positive_step != 1.0 or c.planning_updates  # both need to know what slipped
+        up = self._critic_factor(s, a, s2, delta) if tracked else 1.0  # one-step only
         beta = visit_step_size(c.actor_learning_rate, n, c.actor_learning_rate_decay)
         if c.trace_decay > 0:
             decay = c.gamma * c.trace_decay
@@ -166,11 +204,44 @@ class TabularActorCritic(Tables, Agent):
         else:
             self.values[s] += alpha * delta * up
             self.preferences[s, a] += beta * delta * credit
-        self._obs = s2
-        if terminated or truncated:
-            self._obs = None
-            return self._finished_episode()
-        return []
+        if c.planning_updates and self.stochastic[s, a]:
+            self._planning = True
+            self._plan(c.planning_updates)
+
+    def _plan(self, count: int) -> None:
+        for pair in self.empirical_model.draw(count, self.rng):
+            self._expected_update(pair)
+
+    def _model_q(self, pair: int) -> float:
+        """The model's Q(s, a): the mean over the pair's counted outcomes of r + gamma V(s')."""
+        return self.empirical_model.expected_target(pair, self.config.gamma, self._value)
+
+    def _value(self, s: int) -> float:
+        return float(self.values[s])
+
+    def _expected_update(self, pair: int) -> None:
+        """The expected TD error of the seen pair (s, a) drives both, as delta drives the sample update.
+
+        Critic: V(s) = sum_b pi(b|s) Q(s, b) / sum_b pi(b|s) over the actions b seen in s, the model's value
+        of the actor's policy, with no step size and no slip noise. Actor: p(s, a) += beta (Q(s, a) - V(s))
+        credit. Each seen action is drawn in turn, so its own advantage moves it, not the TD errors of
+        whichever action happened to be taken (which locked in routes: module docstring).
+        """
+        c, first = self.config, pair - pair % self.n_actions
+        s, a = divmod(pair, self.n_actions)
+        row = self.preferences[s].tolist()  # softmax on a list: numpy's per-call cost was 1/3 of planning's
+        top = max(row)
+        weights = [math.exp(p - top) for p in row]
+        total = sum(weights)
+        pi = [w / total for w in weights]
+        seen = self.empirical_model.outcomes
+        q = {b: self._model_q(first + b) for b in range(self.n_actions) if first + b in seen}
+        value = sum(pi[b] * v for b, v in q.items()) / sum(pi[b] for b in q)
+        self.values[s] = value
+        credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a])
+        n = max(int(self.visits[s]), 1)
+        beta = visit_step_size(c.actor_learning_rate, n, c.actor_learning_rate_decay)
+        self.preferences[s, a] += beta * (q[a] - value) * credit
 
     def _critic_factor(self, s: int, a: int, s2: int, delta: float) -> float:
         """critic_positive_step for a positive error of a transition never seen to slip, else 1.
@@ -186,6 +257,29 @@ class TabularActorCritic(Tables, Agent):
                 self.stochastic[s, a] = True
             self.next_states[s, a] = s2
         return self.config.critic_positive_step if delta > 0 and not self.stochastic[s, a] else 1.0
+
+    # ---- saving: the empirical model beside the tables, with planning_updates ----------------------
+    def _save(self, folder: Path) -> None:
+        super()._save(folder)
+        if self.empirical_model is not None:
+            np.savez(folder / MODEL_FILE, **self.empirical_model.state())
+
+    @classmethod
+    def _read_state(cls, folder: Path) -> dict[str, Any]:
+        state = super()._read_state(folder)
+        read_model(folder, state)
+        return state
+
+    def _set_state(self, state: dict[str, Any]) -> None:
+        """The tables, and with planning_updates the model (checked before anything is installed)."""
+        model = None
+        if self.empirical_model is not None:
+            model = staged_model(state, self.n_states, self.n_actions, "planning_updates")
+        state.pop(MODEL_FILE, None)
+        super()._set_state(state)
+        if model is not None:
+            self.empirical_model = model
+            self._planning = bool(self.stochastic.any())
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         states = obs - self.observation_space.start

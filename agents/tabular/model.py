@@ -7,7 +7,15 @@ P(.|s, a), and an expected update over it (S&B 8.5) has no sampling noise and ne
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
 import numpy as np
+
+from agents import saving
+
+MODEL_FILE = "model.npz"
 
 
 class EmpiricalModel:
@@ -39,6 +47,16 @@ class EmpiricalModel:
         else:
             entry[0] += 1
             entry[1] += float(reward)
+
+    def expected_target(self, pair: int, gamma: float, next_value: Callable[[int], float]) -> float:
+        """The mean over the pair's counted outcomes of r + gamma next_value(s') (r alone on termination):
+        an expected update's target (S&B 8.5), whatever the learner's value of s'."""
+        total, value = 0, 0.0
+        for key, (n, reward_sum) in self.outcomes[pair].items():
+            s2, terminated = divmod(key, 2)
+            value += reward_sum if terminated else reward_sum + n * gamma * next_value(s2)
+            total += n
+        return value / total
 
     def draw(self, count: int, rng: np.random.Generator) -> list[int]:
         """`count` seen pairs, uniformly with replacement, from the caller's stream."""
@@ -83,3 +101,19 @@ class EmpiricalModel:
                 pairs.append(p)
             outcomes[p][k] = [n, r]
         self.pairs, self.outcomes = pairs, outcomes
+
+
+def read_model(folder: Path, state: dict[str, Any]) -> None:
+    """Put a save's model.npz arrays, if it has the file, into the state `_read_state` collects."""
+    if (folder / MODEL_FILE).is_file():
+        state[MODEL_FILE] = saving.load_npz(folder / MODEL_FILE)
+
+
+def staged_model(state: dict[str, Any], n_states: int, n_actions: int, needed_by: str) -> EmpiricalModel:
+    """The model a save's state holds (popped from it), rebuilt and checked, nothing installed yet."""
+    saved = state.pop(MODEL_FILE, None)
+    if saved is None:
+        raise ValueError(f"{MODEL_FILE} is missing: the save has {needed_by} but not its {MODEL_FILE}")
+    model = EmpiricalModel(n_actions)
+    model.set_state(saved, n_states)
+    return model

@@ -20,7 +20,7 @@ from agents import saving
 from agents.base import Agent, linear_schedule
 from agents.replay import ReplayBuffer
 from agents.tabular.common import Tables, visit_step_size
-from agents.tabular.model import EmpiricalModel
+from agents.tabular.model import MODEL_FILE, EmpiricalModel, read_model, staged_model
 
 
 @dataclass
@@ -47,8 +47,8 @@ class TDConfig:
     """After each env step, this many past transitions, drawn uniformly from the replay buffer, are updated
     again (experience replay; Dyna-Q's planning with the sample model), or with replay_expected this many
     seen pairs from the empirical model: more from each env step where slip makes the targets noisy.
-    Off-policy targets only (Q-learning, Expected SARSA); 0: none. The buffer keeps rewards in float32,
-    exact for the maze's integer rewards."""
+    SARSA draws a replayed target's next action from its policy of the moment; 0: none. The buffer keeps
+    rewards in float32, exact for the maze's integer rewards."""
     replay_stochastic_only: bool = False
     """With replay_updates: replay only once some (s, a) has led to two different next states. A
     deterministic env then pays nothing for replay: its targets carry no sampling noise to average, and the
@@ -104,11 +104,6 @@ class TDControl(Tables, Agent):
         c = self.config
         self.epsilon_decay = max(c.epsilon_decay_steps, round(c.epsilon_decay_per_state * self.n_states))
         """The length of the linear epsilon decay in env steps, for this state space."""
-        if c.replay_updates and self.on_policy:
-            raise ValueError(
-                f"{type(self).__name__}: replay_updates needs an off-policy target (q-learning, "
-                "expected-sarsa); an on-policy target's next action belongs to the policy that stored it"
-            )
         sampled = c.replay_updates and not c.replay_expected
         self.replay_buffer = self._new_buffer() if sampled else None
         """The last replay_buffer_size transitions, when replay_updates > 0 and not replay_expected."""
@@ -142,12 +137,12 @@ class TDControl(Tables, Agent):
 
     def _step(self) -> list[tuple[float, int]]:
         if self._obs is None:
-            self._obs = int(self._reset_env()) - self.observation_space.start
+            self._obs = int(self._reset_env() - self.observation_space.start)
             self._next_action = None
         s = self._obs
         a = self._next_action if self._next_action is not None else self._behaviour(s)
         obs, reward, terminated, truncated = self._step_env(a + self.action_space.start)
-        s2 = int(obs) - self.observation_space.start
+        s2 = int(obs - self.observation_space.start)  # a Python int: the model's keys, and faster
         a2 = self._behaviour(s2) if self.on_policy and not terminated else None
         memory = self.replay_buffer if self.empirical_model is None else self.empirical_model
         if memory is not None:
@@ -206,13 +201,12 @@ class TDControl(Tables, Agent):
 
     def _expected_update(self, pair: int) -> None:
         """Q(s, a) = the mean over the stored outcomes of r + gamma * X(s'), pair = s * n_actions + a."""
-        gamma, total, value = self.config.gamma, 0, 0.0
-        for key, (n, reward_sum) in self.empirical_model.outcomes[pair].items():
-            s2, terminated = divmod(key, 2)
-            value += reward_sum if terminated else reward_sum + n * gamma * self._bootstrap(s2, None)
-            total += n
         s, a = divmod(pair, self.n_actions)
-        self.q_table[s, a] = value / total
+        model, gamma = self.empirical_model, self.config.gamma
+        self.q_table[s, a] = model.expected_target(pair, gamma, self._planned_bootstrap)
+
+    def _planned_bootstrap(self, s2: int) -> float:
+        return self._bootstrap(s2, None)
 
     def _replay_sampled(self, count: int) -> None:
         """`count` stored transitions, drawn uniformly with replacement, updated again against today's Q.
@@ -231,28 +225,28 @@ class TDControl(Tables, Agent):
         if self.replay_buffer is not None:
             np.savez(folder / "replay.npz", **self.replay_buffer.state())
         if self.empirical_model is not None:
-            np.savez(folder / "model.npz", **self.empirical_model.state())
+            np.savez(folder / MODEL_FILE, **self.empirical_model.state())
 
     @classmethod
     def _read_state(cls, folder: Path) -> dict[str, Any]:
         state = super()._read_state(folder)
-        for name in ("replay.npz", "model.npz"):
-            if (folder / name).is_file():
-                state[name] = saving.load_npz(folder / name)
+        if (folder / "replay.npz").is_file():
+            state["replay.npz"] = saving.load_npz(folder / "replay.npz")
+        read_model(folder, state)
         return state
 
     def _set_state(self, state: dict[str, Any]) -> None:
         """The tables, and with replay_updates the buffer or model (checked before anything is installed)."""
-        memories = {name: state.pop(name, None) for name in ("replay.npz", "model.npz")}
-        name = "model.npz" if self.empirical_model is not None else "replay.npz"
-        if self.config.replay_updates and memories[name] is None:
-            raise ValueError(f"{name} is missing: the save has replay_updates but not its {name}")
+        saved_buffer = state.pop("replay.npz", None)
+        staged: EmpiricalModel | ReplayBuffer | None = None
         if self.empirical_model is not None:
-            staged = EmpiricalModel(self.n_actions)
-            staged.set_state(memories[name], self.n_states)
+            staged = staged_model(state, self.n_states, self.n_actions, "replay_updates")
         elif self.replay_buffer is not None:
+            if saved_buffer is None:
+                raise ValueError("replay.npz is missing: the save has replay_updates but not its replay.npz")
             staged = self._new_buffer()
-            staged.set_state(memories[name])
+            staged.set_state(saved_buffer)
+        state.pop(MODEL_FILE, None)
         super()._set_state(state)
         if self.empirical_model is not None:
             self.empirical_model = staged
@@ -291,6 +285,12 @@ class Sarsa(TDControl):
     on_policy = True
 
     def _bootstrap(self, s2: int, a2: int | None) -> float:
+        """Q(s', a'); a replayed update (a2 None) draws a' from today's policy: a stored transition is a
+        sample of the env whichever policy took it, but its next action was the old policy's."""
+        if a2 is None:
+            if self.epsilon == 0.0:  # a greedy draw is worth the max, whichever tie it picks: skip the draw
+                return max(self.q_table[s2].tolist())  # (tuning maps 1-3, slip 0.1: 48 CPU s, 64 with it)
+            a2 = self._behaviour(s2)
         return float(self.q_table[s2][a2])
 
 
@@ -298,13 +298,15 @@ class ExpectedSarsa(TDControl):
     """SARSA with the expectation over the next action in place of a sample of it."""
 
     def _bootstrap(self, s2: int, a2: int | None) -> float:
-        return expected_value(self.q_table[s2], self.epsilon)
+        return expected_value(self.q_table[s2].tolist(), self.epsilon)
 
 
-def expected_value(q_row: np.ndarray, epsilon: float) -> float:
-    """E[Q(s', A)] under epsilon-greedy, the greedy mass split evenly among tied maxima."""
-    n = q_row.shape[0]
-    best = q_row == q_row.max()
-    probs = np.full(n, epsilon / n)
-    probs[best] += (1.0 - epsilon) / best.sum()
-    return float(probs @ q_row)
+def expected_value(q_row: list[float], epsilon: float) -> float:
+    """E[Q(s', A)] under epsilon-greedy: epsilon * mean(Q) + (1 - epsilon) * max(Q).
+
+    The greedy mass 1 - epsilon falls on the maxima, however many tie, so it is worth (1 - epsilon) max.
+    On a Python list, not an ndarray: numpy's per-call overhead made Expected SARSA's expected replay 6x
+    slower (tuning maps 0-1, slip 0.1: 109 s, now 19 s; bench/tabular_study.md, round 9).
+    """
+    best = max(q_row)
+    return best if epsilon == 0.0 else (1.0 - epsilon) * best + epsilon * sum(q_row) / len(q_row)
