@@ -52,7 +52,9 @@ class TDConfig:
     replay_stochastic_only: bool = False
     """With replay_updates: replay only once some (s, a) has led to two different next states. A
     deterministic env then pays nothing for replay: its targets carry no sampling noise to average, and the
-    presets reach its optimum without (bench/tabular_study.md). Buffer or model fill from the first step."""
+    Q-learning and SARSA presets reach its optimum without (bench/tabular_study.md). Expected SARSA's preset
+    replays in every env: its epsilon decays to 0, and replay recomputes the greedy targets (round 9).
+    Buffer or model fill from the first step."""
     replay_buffer_size: int = 200_000
     """Transitions the replay buffer holds (agents.replay.ReplayBuffer); the oldest are overwritten."""
     replay_expected: bool = False
