@@ -214,10 +214,7 @@ class TabularActorCritic(Tables, Agent):
 
     def _model_q(self, pair: int) -> float:
         """The model's Q(s, a): the mean over the pair's counted outcomes of r + gamma V(s')."""
-        return self.empirical_model.expected_target(pair, self.config.gamma, self._value)
-
-    def _value(self, s: int) -> float:
-        return float(self.values[s])
+        return self.empirical_model.expected_target(pair, self.config.gamma, self.values.item)  # a float
 
     def _expected_update(self, pair: int) -> None:
         """The expected TD error of the seen pair (s, a) drives both, as delta drives the sample update.

@@ -134,7 +134,7 @@ class TDControl(Tables, Agent):
             return int(self.rng.integers(self.n_actions))
         return self._greedy(self.q_table[s].tolist(), self.rng)
 
-    def _bootstrap(self, s2: int, a2: int | None) -> float:
+    def _bootstrap(self, s2: int, a2: int | None = None) -> float:
         raise NotImplementedError
 
     def _step(self) -> list[tuple[float, int]]:
@@ -205,10 +205,7 @@ class TDControl(Tables, Agent):
         """Q(s, a) = the mean over the stored outcomes of r + gamma * X(s'), pair = s * n_actions + a."""
         s, a = divmod(pair, self.n_actions)
         model, gamma = self.empirical_model, self.config.gamma
-        self.q_table[s, a] = model.expected_target(pair, gamma, self._planned_bootstrap)
-
-    def _planned_bootstrap(self, s2: int) -> float:
-        return self._bootstrap(s2, None)
+        self.q_table[s, a] = model.expected_target(pair, gamma, self._bootstrap)  # a2 None: a replayed target
 
     def _replay_sampled(self, count: int) -> None:
         """`count` stored transitions, drawn uniformly with replacement, updated again against today's Q.
@@ -277,7 +274,7 @@ class TDControl(Tables, Agent):
 class QLearning(TDControl):
     """Off-policy TD control: learns the greedy policy's values while acting epsilon-greedily."""
 
-    def _bootstrap(self, s2: int, a2: int | None) -> float:
+    def _bootstrap(self, s2: int, a2: int | None = None) -> float:
         return max(self.q_table[s2].tolist())  # faster than ndarray.max() on a handful of actions
 
 
@@ -286,12 +283,12 @@ class Sarsa(TDControl):
 
     on_policy = True
 
-    def _bootstrap(self, s2: int, a2: int | None) -> float:
+    def _bootstrap(self, s2: int, a2: int | None = None) -> float:
         """Q(s', a'); a replayed update (a2 None) draws a' from today's policy: a stored transition is a
         sample of the env whichever policy took it, but its next action was the old policy's."""
         if a2 is None:
             if self.epsilon == 0.0:  # a greedy draw is worth the max, whichever tie it picks: skip the draw
-                return max(self.q_table[s2].tolist())  # (tuning maps 1-3, slip 0.1: 48 CPU s, 64 with it)
+                return max(self.q_table[s2].tolist())  # (report maps 1000-1002, slip 0.1: 30 CPU s, 53 with)
             a2 = self._behaviour(s2)
         return float(self.q_table[s2][a2])
 
@@ -299,7 +296,7 @@ class Sarsa(TDControl):
 class ExpectedSarsa(TDControl):
     """SARSA with the expectation over the next action in place of a sample of it."""
 
-    def _bootstrap(self, s2: int, a2: int | None) -> float:
+    def _bootstrap(self, s2: int, a2: int | None = None) -> float:
         return expected_value(self.q_table[s2].tolist(), self.epsilon)
 
 
