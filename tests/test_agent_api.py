@@ -110,6 +110,7 @@ def test_hyperparameters_have_defaults_filled_in_and_are_json() -> None:
         "replay_stochastic_only",
         "replay_buffer_size",
         "replay_expected",
+        "model_optimism",
     }
 
 

@@ -55,14 +55,15 @@ def test_a_replayed_sarsa_target_draws_its_next_action_from_todays_policy() -> N
 
 @pytest.mark.parametrize("expected", [False, True])
 def test_sarsa_replays_with_its_policy_of_the_moment(expected: bool) -> None:
-    """SARSA replays: on the default maze its preset (epsilon 0, so a replayed target is greedy) reaches
-    the optimum in 2,000 steps with 8 replays a step (seeds 0-4 alike), and not without (4,000 needed)."""
+    """SARSA replays: on the default maze, exploring by optimism alone (epsilon 0, so a replayed target is
+    greedy), it reaches the optimum in 2,000 steps with 8 replays a step (seeds 0-4 alike), and not
+    without (4,000 needed)."""
     env = gym.make(MAZE)
     base = env.unwrapped
     v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
 
     def gap(**overrides: object) -> float:
-        agent = make_agent("sarsa", env, seed=0, **overrides).learn(2000)
+        agent = make_agent("sarsa", env, seed=0, **OPTIMISM_ONLY, **overrides).learn(2000)
         greedy = np.asarray(agent.predict(np.arange(base.observation_space.n), deterministic=True))
         return float(v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state])
 
@@ -132,8 +133,8 @@ def test_stochastic_only_replay_waits_for_a_second_outcome(tmp_path) -> None:
         ("q-learning", 1725, [4, 5], {"replay_expected": False}, {"replay_updates": 0}),
         # round 8: the preset's expected replay reaches V*, where sample replay loops (17.4 against 33.5)
         ("q-learning", 1771, [5, 10], {}, {"replay_expected": False}),
-        # round 9: SARSA's preset replays (88 against 48 of report maps 2200-2319); 42.8 short without
-        ("sarsa", 2302, [4, 6], {}, {"replay_updates": 0}),
+        # round 9: SARSA's replay (88 against 48 of report maps 2200-2319); 42.8 short with optimism alone
+        ("sarsa", 2302, [4, 6], {}, {**OPTIMISM_ONLY, "replay_updates": 0}),
         # round 9: Expected SARSA's epsilon 1 -> 0 finds what optimism alone (rule X2) misses by 20.8
         ("expected-sarsa", 2476, [6, 4], {}, {**OPTIMISM_ONLY, "replay_stochastic_only": True}),
     ],

@@ -7,6 +7,7 @@ P(.|s, a), and an expected update over it (S&B 8.5) has no sampling noise and ne
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -57,6 +58,31 @@ class EmpiricalModel:
             value += reward_sum if terminated else reward_sum + n * gamma * next_value(s2)
             total += n
         return value / total
+
+    def optimistic_target(
+        self, pair: int, gamma: float, next_value: Callable[[int], float], optimism: float
+    ) -> float:
+        """The pair's target in the most hopeful model near the counts (MBIE, Strehl & Littman 2008): its
+        best outcome takes min(1, optimism / sqrt(n)) / 2 of the probability mass from its worst ones.
+
+        Few tries, wide doubt: a pair that slipped into a mine on 2 of its 4 tries (true chance 5 %) is
+        worth trying again, where its mean says never (bench/tabular_study.md, round 10)."""
+        scored, total = [], 0
+        for key, (n, reward_sum) in self.outcomes[pair].items():
+            s2, terminated = divmod(key, 2)
+            scored.append((reward_sum / n + (0.0 if terminated else gamma * next_value(s2)), n))
+            total += n
+        if len(scored) == 1:
+            return scored[0][0]
+        scored.sort()
+        best, n_best = scored[-1]
+        to_move = min(1.0, optimism / math.sqrt(total)) / 2 * total  # in counts, at most the others' own
+        value = 0.0
+        for v, n in scored[:-1]:  # the worst outcomes give up their mass first
+            moved = min(n, to_move)
+            to_move -= moved
+            value += (n - moved) * v + moved * best
+        return (value + n_best * best) / total
 
     def draw(self, count: int, rng: np.random.Generator) -> list[int]:
         """`count` seen pairs, uniformly with replacement, from the caller's stream."""

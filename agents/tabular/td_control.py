@@ -9,6 +9,7 @@ On termination X = 0; on truncation (time limit) the target still bootstraps fro
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,8 +53,9 @@ class TDConfig:
     replay_stochastic_only: bool = False
     """With replay_updates: replay only once some (s, a) has led to two different next states. A
     deterministic env then pays nothing for replay: its targets carry no sampling noise to average, and the
-    Q-learning and SARSA presets reach its optimum without (bench/tabular_study.md). Expected SARSA's preset
-    replays in every env: its epsilon decays to 0, and replay recomputes the greedy targets (round 9).
+    Q-learning preset reaches its optimum without (bench/tabular_study.md). The SARSA and Expected SARSA
+    presets replay in every env: their epsilon decays to 0, and replay recomputes the greedy targets
+    (rounds 9 and 10).
     Buffer or model fill from the first step."""
     replay_buffer_size: int = 200_000
     """Transitions the replay buffer holds (agents.replay.ReplayBuffer); the oldest are overwritten."""
@@ -63,6 +65,12 @@ class TDConfig:
     update), in place of one stored transition's sample update. No sampling noise and no step size: a
     sample update's decaying alpha cannot both average slip noise and forget the early, wrong bootstraps
     (bench/tabular_study.md, round 8). Keeps counts, not transitions: no buffer."""
+    model_optimism: float = 0.0
+    """c > 0, with replay_expected: directed exploration (MBIE). Once replay runs the behaviour is greedy on
+    a second table, `explore_table`, whose expected updates give each pair's best outcome min(1, c/sqrt(n))/2
+    of the mass of its worst (`EmpiricalModel.optimistic_target`), capped below initial_value so untried
+    pairs still come first. A rare bad outcome met early (a 5 % mine on 2 of 4 tries) no longer ends a
+    pair's tries for good. predict and the targets keep the plain table. 0: off."""
 
     def check(self) -> None:
         cfg.positive("TDConfig", learning_rate=self.learning_rate)
@@ -82,6 +90,9 @@ class TDConfig:
             raise ValueError(f"epsilon_decay_steps must be >= 0, got {self.epsilon_decay_steps}")
         cfg.non_negative("TDConfig", replay_updates=self.replay_updates)
         cfg.positive("TDConfig", replay_buffer_size=self.replay_buffer_size)
+        cfg.non_negative("TDConfig", model_optimism=self.model_optimism)
+        if self.model_optimism and not (self.replay_updates and self.replay_expected):
+            raise ValueError("TDConfig: model_optimism needs replay_updates > 0 and replay_expected")
 
 
 UNSEEN, SEVERAL = -1, -2
@@ -92,8 +103,8 @@ class TDControl(Tables, Agent):
     """Epsilon-greedy TD control over a Q-table; subclasses choose the bootstrap target."""
 
     Config = TDConfig
-    tables = ("q_table", "visits", "outcomes")
-    optional_tables = ("visits", "outcomes")  # saves of older versions: constant steps, no replay
+    tables = ("q_table", "visits", "outcomes", "explore_table")
+    optional_tables = ("visits", "outcomes", "explore_table")  # older saves: constant steps, no replay
     on_policy = False
     """True when the next action must be chosen before the update (SARSA)."""
 
@@ -117,6 +128,9 @@ class TDControl(Tables, Agent):
         """With replay_stochastic_only: each (s, a)'s one next state so far, UNSEEN, or SEVERAL."""
         self._replaying = self._replay_started()
         """Cached `_replay_started()`, read every step."""
+        self.explore_table = self.q_table.copy()
+        """With model_optimism, once replaying, the hopeful values the behaviour is greedy on; else unread."""
+        self._hopeful_cap = math.nextafter(self.config.initial_value, -math.inf)
 
     @property
     def epsilon(self) -> float:
@@ -132,7 +146,8 @@ class TDControl(Tables, Agent):
     def _behaviour(self, s: int) -> int:
         if self.rng.random() < self.epsilon:
             return int(self.rng.integers(self.n_actions))
-        return self._greedy(self.q_table[s].tolist(), self.rng)
+        table = self.explore_table if self.config.model_optimism and self._replaying else self.q_table
+        return self._greedy(table[s].tolist(), self.rng)
 
     def _bootstrap(self, s2: int, a2: int | None = None) -> float:
         raise NotImplementedError
@@ -156,6 +171,8 @@ class TDControl(Tables, Agent):
         else:
             self._update(s, a, reward, s2, terminated, a2)
         if memory is not None and (self._replaying or self._second_outcome(s, a, s2)):
+            if not self._replaying:
+                self.explore_table[:] = self.q_table  # the hopeful values start from the plain ones
             self._replaying = True
             self._replay(self.config.replay_updates)
         self._obs, self._next_action = s2, a2
@@ -206,6 +223,12 @@ class TDControl(Tables, Agent):
         s, a = divmod(pair, self.n_actions)
         model, gamma = self.empirical_model, self.config.gamma
         self.q_table[s, a] = model.expected_target(pair, gamma, self._bootstrap)  # a2 None: a replayed target
+        if self.config.model_optimism:
+            hopeful = model.optimistic_target(pair, gamma, self._hopeful_max, self.config.model_optimism)
+            self.explore_table[s, a] = min(hopeful, self._hopeful_cap)
+
+    def _hopeful_max(self, s2: int) -> float:
+        return max(self.explore_table[s2].tolist())
 
     def _replay_sampled(self, count: int) -> None:
         """`count` stored transitions, drawn uniformly with replacement, updated again against today's Q.
@@ -246,7 +269,10 @@ class TDControl(Tables, Agent):
             staged = self._new_buffer()
             staged.set_state(saved_buffer)
         state.pop(MODEL_FILE, None)
+        older = "explore_table" not in state
         super()._set_state(state)
+        if older:  # a save from before model_optimism: its hopeful values start from its plain ones
+            self.explore_table = self.q_table.copy()
         if self.empirical_model is not None:
             self.empirical_model = staged
         elif self.replay_buffer is not None:
