@@ -137,6 +137,8 @@ def test_stochastic_only_replay_waits_for_a_second_outcome(tmp_path) -> None:
         ("sarsa", 2302, [4, 6], {}, {**OPTIMISM_ONLY, "replay_updates": 0}),
         # round 9: Expected SARSA's epsilon 1 -> 0 finds what optimism alone (rule X2) misses by 20.8
         ("expected-sarsa", 2476, [6, 4], {}, {**OPTIMISM_ONLY, "replay_stochastic_only": True}),
+        # round 11: epsilon 1 -> 0 over max(45k, 150 x states); round 9's max(15k, 50 x states) is 8.8 % short
+        ("expected-sarsa", 2543, [10, 4], {}, {"epsilon_decay_steps": 15000, "epsilon_decay_per_state": 50}),
     ],
 )
 def test_replay_learns_what_less_replay_misses_at_slip(
