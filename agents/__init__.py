@@ -10,7 +10,15 @@ from typing import Any
 
 from agents.base import Agent, Callback, __version__
 from agents.evaluation import evaluate
-from agents.registry import AGENTS, CLASSES, agent_class, load_agent, make_agent, preset
+from agents.registry import (
+    AGENTS,
+    CLASSES,
+    agent_class,
+    load_agent,
+    make_agent,
+    preset,
+    preset_timesteps,
+)
 
 __all__ = [
     "AGENTS",
@@ -22,6 +30,7 @@ __all__ = [
     "load_agent",
     "make_agent",
     "preset",
+    "preset_timesteps",
     *CLASSES,
 ]
 

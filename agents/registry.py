@@ -89,6 +89,21 @@ def preset(name: str, env: str | None) -> dict[str, Any]:
     return {**entry, "hyperparameters": dict(entry.get("hyperparameters", {}))}
 
 
+def preset_timesteps(entry: dict[str, Any], env: gym.Env) -> int | None:
+    """The preset's budget on `env`: `timesteps`, or `timesteps_per_state` x the env's states if more.
+
+    The tabular presets carry timesteps_per_state 200: their reports were measured at max(50k, 200 x states)
+    (bench/tabular_study.py), and a decay of epsilon that lasts 150 x states would not end within 50k steps
+    on the default maze's 392 states. None: the entry names no budget.
+    """
+    if "timesteps" not in entry:
+        return None
+    space = env.observation_space
+    per_state = float(entry.get("timesteps_per_state", 0.0))
+    n_states = int(space.n) if isinstance(space, gym.spaces.Discrete) else 0
+    return max(int(entry["timesteps"]), round(per_state * n_states))
+
+
 def preset_envs(name: str) -> list[str]:
     """The env ids agent `name` has a preset for."""
     return list(_presets(_check_name(name)))

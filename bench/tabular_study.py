@@ -6,8 +6,9 @@
 A map is `gym.make("RobotMaze-v0", random_map=[rows, cols], map_seed=k, slip=...)`, its sides drawn from k
 (`family`), 4 to 10 each, its mines and 0-3 powers drawn by `envs.random_map` from k. Each configuration
 (`CONFIGS`: the preset of `make_agent`, plus the overrides named there) trains on map k with agent seed k
-for max(50k, 200 x n_states) env steps; then its greedy policy (`predict(deterministic=True)` in every
-state) is valued exactly by `envs.policy_evaluation` and compared with `envs.solve`'s V*(start), gamma 0.99.
+for its preset's timesteps on the map, max(50k, 200 x n_states) env steps (`preset_timesteps`); then its
+greedy policy (`predict(deterministic=True)` in every state) is valued exactly by `envs.policy_evaluation`
+and compared with `envs.solve`'s V*(start), gamma 0.99.
 Optimal: the gap V* - V_greedy at the start is below 1e-6 (slip 0: the exact optimum); within 1%: the gap is
 at most 1% of |V*| (the slip target). `--maps tuning` reads only seeds below 1000 (maps and agents) and
 refuses any other; `--maps report` only seeds 1000 and up. Runs go to `--workers` processes (default 2).
@@ -50,10 +51,6 @@ def family(seed: int) -> dict[str, Any]:
     return {"random_map": [rows, cols], "map_seed": seed}
 
 
-def budget(n_states: int) -> int:
-    return max(50_000, 200 * n_states)
-
-
 def map_seeds(kind: str, n_maps: int, first: int | None) -> list[int]:
     """The map seeds of a run, refusing any that belong to the other side of the tuning/report split."""
     start = (0 if kind == "tuning" else common.REPORT_SEEDS_FROM) if first is None else first
@@ -82,7 +79,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     import numpy as np
 
     import envs
-    from agents import make_agent
+    from agents import make_agent, preset, preset_timesteps
 
     env = gym.make("RobotMaze-v0", slip=task["slip"], **family(task["map_seed"]))
     base = env.unwrapped
@@ -91,7 +88,8 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     name, overrides = CONFIGS[task["config"]]
     agent = make_agent(name, env, seed=task["agent_seed"], **overrides, **task["overrides"])
     started = time.perf_counter()
-    agent.learn(round(budget(n_states) * task.get("budget_scale", 1.0)))
+    budget = preset_timesteps(preset(name, "RobotMaze-v0"), env)  # max(50k, 200 x n_states)
+    agent.learn(round(budget * task.get("budget_scale", 1.0)))
     seconds = time.perf_counter() - started
     greedy = np.asarray(agent.predict(np.arange(n_states), deterministic=True))
     v = float(envs.policy_evaluation(env, greedy, gamma=GAMMA)[base.start_state])

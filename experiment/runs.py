@@ -22,7 +22,7 @@ import numpy as np
 from agents import saving
 from agents.base import read_config
 from agents.evaluation import evaluate
-from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset
+from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset, preset_timesteps
 from experiment import figures, maze_figures
 from experiment.inputs import UsageError, make_env, positive_count
 from experiment.quiet import quiet_agent_class, quiet_tensorflow
@@ -115,15 +115,15 @@ def start_run(
     """Train a new run into a new run folder; returns the JSON result (see `report`)."""
     cls = quiet_agent_class(spec.agent)
     entry = preset(spec.agent, spec.env)
-    timesteps = positive_count(
-        "--timesteps", entry.get("timesteps", DEFAULT_TIMESTEPS) if spec.timesteps is None else spec.timesteps
-    )
+    if spec.timesteps is not None:
+        positive_count("--timesteps", spec.timesteps)
     positive_count("--eval-episodes", spec.eval_episodes)
     positive_count("--episodes", spec.episodes)
     out = Path(out) if out is not None else default_out(spec.env, spec.agent, spec.seed)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
     env = make_env(spec.env, spec.env_kwargs)
+    timesteps = spec.timesteps or preset_timesteps(entry, env) or DEFAULT_TIMESTEPS
     learner = cls(env, seed=spec.seed, **{**entry["hyperparameters"], **spec.hyperparameters})
     every = max(1, timesteps // 10) if spec.eval_every is None else spec.eval_every
     settled = dataclasses.replace(

@@ -43,8 +43,14 @@ OPTIMUM = 93.0
 """The default maze's optimal return (envs.solve's greedy policy, rolled out): what q-learning must reach."""
 
 
+QUICK = {"epsilon_decay_steps": 15_000, "epsilon_decay_per_state": 0.0}
+"""A decay that ends within a short job: the preset's lasts 58,800 steps on the default maze (150 x 392)."""
+
+
 def maze_job(seed: int, out: Path, timesteps: int = 20_000, **extra: Any) -> Job:
-    kwargs = {"agent": "q-learning", "env": "RobotMaze-v0", "seed": seed, "timesteps": timesteps, **extra}
+    hyperparameters = {**QUICK, **extra.pop("hyperparameters", {})}
+    kwargs = {"agent": "q-learning", "env": "RobotMaze-v0", "seed": seed, "timesteps": timesteps}
+    kwargs |= {"hyperparameters": hyperparameters, **extra}
     return Job(TRAIN, kwargs, out=str(out))
 
 

@@ -53,3 +53,30 @@ def test_a_box2d_env_without_box2d_exits_2_with_the_install_line(tmp_path):
     assert len(lines) == 1, proc.stderr
     assert "Box2D" in lines[0] and 'pip install -e ".[box2d]"' in lines[0]
     assert not (tmp_path / "run").exists()
+
+
+def test_a_tabular_preset_budget_grows_with_the_map():
+    """max(timesteps, timesteps_per_state x states): the budget the tabular reports were measured at."""
+    import envs  # noqa: F401 - registers RobotMaze-v0
+    from agents import preset_timesteps
+
+    small = gym.make("RobotMaze-v0", random_map=[4, 4], map_seed=3)  # at most 4 x 4 x 2**3 = 128 states
+    assert small.observation_space.n * 200 < 50_000
+    for name in ("q-learning", "sarsa", "expected-sarsa", "tabular-actor-critic"):
+        entry = preset(name, "RobotMaze-v0")
+        assert preset_timesteps(entry, gym.make("RobotMaze-v0")) == 200 * 392  # the default maze: 392 states
+        assert preset_timesteps(entry, small) == 50_000
+    assert (
+        preset_timesteps(preset("dqn", "CartPole-v1"), gym.make("CartPole-v1"))
+        == preset("dqn", "CartPole-v1")["timesteps"]
+    )  # a Box observation space: the fixed budget
+    assert preset_timesteps({}, small) is None
+
+
+def test_train_without_timesteps_trains_the_preset_budget_of_the_map(tmp_path):
+    from experiment.runs import RunSpec, start_run
+
+    spec = RunSpec("tabular-actor-critic", "RobotMaze-v0", eval_every=0, stop_when_solved=False, episodes=1)
+    result = start_run(spec, tmp_path / "run", verbose=False)
+    assert result["num_timesteps"] == 200 * 392
+    assert result["mean_return"] == 93.0  # the default maze's optimum (tests/test_tabular.py)

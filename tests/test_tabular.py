@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 
 import envs
-from agents import ExpectedSarsa, QLearning, Sarsa, TabularActorCritic, evaluate, make_agent, preset
+from agents import (
+    ExpectedSarsa,
+    QLearning,
+    Sarsa,
+    TabularActorCritic,
+    evaluate,
+    make_agent,
+    preset,
+    preset_timesteps,
+)
 from agents.base import linear_schedule
 from agents.tabular.actor_critic import draw, softmax
 from agents.tabular.td_control import expected_value
@@ -55,9 +64,9 @@ def maze_optimum() -> float:
 def test_reaches_the_exact_optimum_of_the_default_maze(
     name: str, overrides: dict, maze_optimum: float
 ) -> None:
-    budget = preset(name, "RobotMaze-v0")["timesteps"]
-    assert budget <= 60_000
     agent = make_agent(name, "RobotMaze-v0", seed=0, **overrides)
+    budget = preset_timesteps(preset(name, "RobotMaze-v0"), agent.env)
+    assert budget == 200 * 392  # the reports' budget, max(50k, 200 x states); the default maze has 392
     assert agent.hyperparameters["gamma"] == 0.99  # the optimum below is solve()'s at this gamma
     agent.learn(budget)
     assert evaluate(agent, "RobotMaze-v0", n_episodes=1) == [maze_optimum]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import envs
-from agents import QLearning, Sarsa, TabularActorCritic, make_agent
+from agents import QLearning, Sarsa, TabularActorCritic, make_agent, preset, preset_timesteps
 from agents.tabular.actor_critic import inverse_credit
 from agents.tabular.common import visit_step_size
 
@@ -32,12 +32,12 @@ optimistic critic (initial_value 100, critic 0.03, actor 0.1; bench/tabular_stud
 
 
 def greedy_gap(env: gym.Env, name: str, seed: int, **overrides: object) -> float:
-    """V*(start) - V_greedy(start) after the budget of bench/tabular_study.py, max(50k, 200 x states)."""
+    """V*(start) - V_greedy(start) after the preset's budget for the map, as bench/tabular_study.py trains."""
     base = env.unwrapped
     n_states = int(base.observation_space.n)
     v_star = envs.solve(env, gamma=0.99)[0][base.start_state]
     agent = make_agent(name, env, seed=seed, **overrides)
-    agent.learn(max(50_000, 200 * n_states))
+    agent.learn(preset_timesteps(preset(name, "RobotMaze-v0"), env))
     greedy = np.asarray(agent.predict(np.arange(n_states), deterministic=True))
     return float(v_star - envs.policy_evaluation(env, greedy, gamma=0.99)[base.start_state])
 

@@ -17,6 +17,8 @@ from agents.tabular.td_control import SEVERAL
 
 MAZE = "RobotMaze-v0"
 OPTIMISM_ONLY = {"epsilon_start": 0.0, "epsilon_decay_steps": 0, "epsilon_decay_per_state": 0.0}
+ROUND_7 = {"epsilon_decay_steps": 15000, "epsilon_decay_per_state": 50}
+"""The epsilon decay of the TD presets before round 11 (Expected SARSA) and round 13 (SARSA, Q-learning)."""
 
 
 def test_every_step_adds_one_transition_and_that_many_replayed_updates() -> None:
@@ -129,8 +131,9 @@ def test_stochastic_only_replay_waits_for_a_second_outcome(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("name", "map_seed", "size", "learns", "misses"),
     [
-        # round 7: sample replay within 1 %, no replay not (113 against 95 of report maps 1720-1839)
-        ("q-learning", 1725, [4, 5], {"replay_expected": False}, {"replay_updates": 0}),
+        # round 7: sample replay within 1 %, no replay not (113 against 95 of report maps 1720-1839), on
+        # round 7's schedule (ROUND_7)
+        ("q-learning", 1725, [4, 5], {"replay_expected": False, **ROUND_7}, {"replay_updates": 0, **ROUND_7}),
         # round 8: the preset's expected replay reaches V*, where sample replay loops (17.4 against 33.5)
         ("q-learning", 1771, [5, 10], {}, {"replay_expected": False}),
         # round 9: SARSA's replay (88 against 48 of report maps 2200-2319); 42.8 short with optimism alone
@@ -138,7 +141,11 @@ def test_stochastic_only_replay_waits_for_a_second_outcome(tmp_path) -> None:
         # round 9: Expected SARSA's epsilon 1 -> 0 finds what optimism alone (rule X2) misses by 20.8
         ("expected-sarsa", 2476, [6, 4], {}, {**OPTIMISM_ONLY, "replay_stochastic_only": True}),
         # round 11: epsilon 1 -> 0 over max(45k, 150 x states); round 9's max(15k, 50 x states) is 8.8 % short
-        ("expected-sarsa", 2543, [10, 4], {}, {"epsilon_decay_steps": 15000, "epsilon_decay_per_state": 50}),
+        ("expected-sarsa", 2543, [10, 4], {}, ROUND_7),
+        # round 13: SARSA on that schedule (report map 2687; the old one is 4.84 short, 1 % is 0.50)
+        ("sarsa", 2687, [5, 8], {}, ROUND_7),
+        # round 13: Q-learning too (tuning map 804, one of 12 of 760-919 only it has; the old one 2.92 short)
+        ("q-learning", 804, [10, 5], {}, ROUND_7),
     ],
 )
 def test_replay_learns_what_less_replay_misses_at_slip(
