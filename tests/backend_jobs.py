@@ -49,8 +49,8 @@ QUICK = {"epsilon_decay_steps": 15_000, "epsilon_decay_per_state": 0.0}
 
 def maze_job(seed: int, out: Path, timesteps: int = 20_000, **extra: Any) -> Job:
     hyperparameters = {**QUICK, **extra.pop("hyperparameters", {})}
-    kwargs = {"agent": "q-learning", "env": "RobotMaze-v0", "seed": seed, "timesteps": timesteps}
-    kwargs |= {"hyperparameters": hyperparameters, **extra}
+    kwargs = {"agent": "q-learning", "env": "RobotMaze-v0", "seed": seed, "timesteps": timesteps, **extra}
+    kwargs["hyperparameters"] = hyperparameters
     return Job(TRAIN, kwargs, out=str(out))
 
 
