@@ -79,6 +79,19 @@ def event_bytes(folder: Path) -> bytes:
     return b"".join(f.read_bytes() for f in files)
 
 
+def event_scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar of the run's TensorBoard files, read back by TensorFlow: tag -> [(step, value)]."""
+    import tensorflow as tf
+
+    found: dict[str, list[tuple[int, float]]] = {}
+    for path in sorted((folder / "tensorboard").glob("events.out.tfevents.*")):
+        for event in tf.compat.v1.train.summary_iterator(str(path)):
+            for value in event.summary.value:
+                assert value.metadata.plugin_data.plugin_name in ("", "scalars")  # a chart in TensorBoard
+                found.setdefault(value.tag, []).append((event.step, float(tf.make_ndarray(value.tensor))))
+    return found
+
+
 @pytest.fixture(scope="module")
 def maze_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     """Q-learning on the default maze: enough steps to find the optimal route (return 93)."""
@@ -116,9 +129,12 @@ def test_train_fills_the_run_folder(maze_run: tuple[dict, Path]) -> None:
     assert [int(r["step"]) for r in evals] == [1000, 2000, 3000, 4000, 5000, 6000]
     assert all(int(r["length"]) > 0 for r in train) and float(evals[-1]["eval_mean"]) == 93.0
     assert sum(int(r["length"]) for r in train) <= 6000
-    events = event_bytes(out)
-    for tag in (b"episode/return", b"episode/length", b"train/epsilon", b"eval/mean_return"):
-        assert tag in events
+    scalars = event_scalars(out)  # the same numbers as metrics.csv, at the same steps
+    assert scalars["episode/return"] == [(int(r["step"]), float(r["return"])) for r in train]
+    assert scalars["episode/length"] == [(int(r["step"]), float(r["length"])) for r in train]
+    assert scalars["eval/mean_return"] == [(int(r["step"]), float(r["eval_mean"])) for r in evals]
+    epsilon = [value for _, value in scalars["train/epsilon"]]
+    assert len(epsilon) == len(train) and epsilon == sorted(epsilon, reverse=True) and 0 < epsilon[-1] < 1
 
 
 def test_resume_continues_from_the_newest_save_and_appends(

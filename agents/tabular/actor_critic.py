@@ -10,6 +10,8 @@ With trace_decay = lambda > 0 both updates are spread over eligibility traces in
 planning_updates > 0, once the env has slipped, both are driven by the expected TD error over an empirical
 model of the counted outcomes instead, for the env step's pair and for that many seen pairs a step (Dyna,
 S&B 8.2; `_expected_update`).
+With temperature_start T0 > 1 the actor acts by softmax(p / T), T falling from T0 to 1 (`temperature`;
+in no preset: round 14 of bench/tabular_study.md found it level with the preset at slip 0.1).
 
 Why the RobotMaze preset starts the critic at 100 with a slow critic (0.03) and a faster actor (0.1):
 while V(s) moves from V0 to V^pi(s), the TD errors at s sum to about (V^pi - V0) / alpha, and plain credit
@@ -42,7 +44,7 @@ from typing import Any, Literal
 import numpy as np
 
 from agents import config as cfg
-from agents.base import Agent
+from agents.base import Agent, linear_schedule
 from agents.tabular.common import Tables, visit_step_size
 from agents.tabular.model import MODEL_FILE, EmpiricalModel, read_model, staged_model
 
@@ -72,6 +74,13 @@ class TabularActorCriticConfig:
     seen pairs, drawn uniformly from an empirical model of the counted outcomes (`EmpiricalModel`), get an
     expected update (`_expected_update`), and so does the env step's own pair. 0: none; a deterministic
     env never starts it. Needs trace_decay 0."""
+    temperature_start: float = 1.0
+    """T0 of the Gibbs policy softmax(p / T) the actor acts by: T falls geometrically from T0 to 1 over
+    max(temperature_decay_steps, temperature_decay_per_state x n_states) env steps, then stays 1. 1: none."""
+    temperature_decay_steps: int = 0
+    """Env steps of the temperature's fall (with temperature_decay_per_state, the longer of the two)."""
+    temperature_decay_per_state: float = 0.0
+    """The fall lasts at least this x n_states steps: longer in bigger state spaces, as epsilon's does."""
 
     def check(self) -> None:
         name = "TabularActorCriticConfig"
@@ -85,6 +94,13 @@ class TabularActorCriticConfig:
                 f"(got {self.trace_decay}); set critic_positive_step=1.0 to use traces"
             )
         cfg.non_negative(name, planning_updates=self.planning_updates)
+        cfg.non_negative(
+            name,
+            temperature_decay_steps=self.temperature_decay_steps,
+            temperature_decay_per_state=self.temperature_decay_per_state,
+        )
+        if self.temperature_start < 1.0:
+            raise ValueError(f"{name}: temperature_start must be >= 1, got {self.temperature_start}")
         if self.planning_updates and self.trace_decay > 0:
             raise ValueError(f"{name}: planning_updates {self.planning_updates} needs trace_decay 0")
         cfg.in_unit_interval(
@@ -144,15 +160,30 @@ class TabularActorCritic(Tables, Agent):
         self._obs: int | None = None
         self.empirical_model = EmpiricalModel(self.n_actions) if self.config.planning_updates else None
         """Every seen (s, a)'s outcomes, counted, with planning_updates."""
+        c = self.config
+        self.temperature_decay = max(
+            c.temperature_decay_steps, round(c.temperature_decay_per_state * self.n_states)
+        )
+        """Env steps of the temperature's fall."""
         self._planning = False
         """Planning has started: planning_updates and some (s, a) seen to slip (`stochastic`)."""
         if self.config.trace_decay > 0:
             self._actor_trace = np.zeros_like(self.preferences)
             self._critic_trace = np.zeros_like(self.values)
 
+    def temperature(self) -> float:
+        """T of the Gibbs policy at this step: T0 ** (1 - progress), so 1 once the fall is over."""
+        c = self.config
+        if c.temperature_start == 1.0:
+            return 1.0
+        log_t = linear_schedule(
+            math.log(c.temperature_start), 0.0, self.temperature_decay, self.num_timesteps
+        )
+        return math.exp(log_t)
+
     def policy(self, s: int) -> np.ndarray:
-        """pi(s, .): the actor's action probabilities in state s."""
-        return softmax(self.preferences[s])
+        """pi(s, .): the actor's action probabilities in state s, softmax(p(s, .) / T)."""
+        return softmax(self.preferences[s] / self.temperature())
 
     def _step(self) -> list[tuple[float, int]]:
         c = self.config
@@ -227,6 +258,9 @@ class TabularActorCritic(Tables, Agent):
         c, first = self.config, pair - pair % self.n_actions
         s, a = divmod(pair, self.n_actions)
         row = self.preferences[s].tolist()  # softmax on a list: numpy's per-call cost was 1/3 of planning's
+        if c.temperature_start != 1.0:
+            t = self.temperature()
+            row = [p / t for p in row]
         top = max(row)
         weights = [math.exp(p - top) for p in row]
         total = sum(weights)
