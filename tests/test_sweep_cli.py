@@ -1,4 +1,7 @@
-"""Many seeds through train.py: the local pool and Ray give the same per-seed results; failures stay local."""
+"""Many seeds through train.py: the local pool gives each seed the single run's results; failures stay local.
+
+Ray's side: tests/test_backends.py (a local Ray started in-process, the local pool's floats) and
+tests/test_cluster.py (train.py on a real `ray start` cluster, the same per-seed results as locally)."""
 
 from __future__ import annotations
 
@@ -70,15 +73,6 @@ def test_a_sweep_run_equals_the_single_run_with_that_seed(local_sweep, tmp_path)
     with np.load(tmp_path / "single" / "model" / "tables.npz") as single:
         q_single = single["q_table"].tobytes()
     assert per_seed(out)[2][3] == q_single
-
-
-@pytest.mark.skipif(not HAS_RAY, reason="Ray is not installed (pip install -e '.[ray]'); CI installs it")
-def test_ray_gives_the_same_per_seed_results_as_the_local_pool(local_sweep, tmp_path) -> None:
-    _, local_out = local_sweep
-    proc = train(*MAZE_RUN, "--seeds", "0-3", "--backend", "ray", "--out", str(tmp_path / "ray"), "--json")
-    assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout.strip().splitlines()[-1])["backend"] == "ray"
-    assert per_seed(tmp_path / "ray") == per_seed(local_out)
 
 
 def test_a_failing_run_is_reported_and_the_others_finish(tmp_path) -> None:

@@ -57,6 +57,7 @@ def maze_optimum() -> float:
                 "actor_learning_rate": 0.1,
                 "critic_learning_rate": 0.1,
                 "critic_positive_step": 1.0,  # the preset's 10 is for the one-step method only
+                "expected_td": False,  # so is its expected TD error
             },
         ),
     ],

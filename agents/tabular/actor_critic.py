@@ -32,6 +32,12 @@ near the best one's value rather than their average, so the critic neither under
 (round 5 of bench/tabular_study.md; report maps 1240-1479 at slip 0: 225/240 -> 240/240 optimal, plain
 credit). Only on transitions never seen to slip (`_critic_factor`): on a random outcome the same step would
 discount the env's risk instead (why the gate: round 5's tuning runs at slip 0.1).
+
+Why `expected_td` (round 14): at slip 0.1 nearly every pair slips sooner or later, the gate then takes
+the expectile away, and the critic sinks below the greedy route as round 4's did (tuning map 14, beside the
+goal: V 55.4 against V* 77.5) while the climb back locks in the move taken: the greedy route loops. Averaged
+over the pair's counted outcomes, the TD error no longer carries a slip's outcome, so the expectile can apply
+to every pair and ranges over the actor's choices only (the same map: V 77.8, the goal reached).
 """
 
 from __future__ import annotations
@@ -74,6 +80,11 @@ class TabularActorCriticConfig:
     seen pairs, drawn uniformly from an empirical model of the counted outcomes (`EmpiricalModel`), get an
     expected update (`_expected_update`), and so does the env step's own pair. 0: none; a deterministic
     env never starts it. Needs trace_decay 0."""
+    expected_td: bool = False
+    """True: the env step's TD error is its expectation over the pair's counted outcomes, Q_model(s, a) - V(s)
+    (`EmpiricalModel`), once the pair has had two, so one slip's outcome does not move V or p by itself, and
+    critic_positive_step applies to every pair (the env's risk is averaged by the model, not discounted by
+    the expectile). Needs trace_decay 0."""
     temperature_start: float = 1.0
     """T0 of the Gibbs policy softmax(p / T) the actor acts by: T falls geometrically from T0 to 1 over
     max(temperature_decay_steps, temperature_decay_per_state x n_states) env steps, then stays 1. 1: none."""
@@ -103,6 +114,8 @@ class TabularActorCriticConfig:
             raise ValueError(f"{name}: temperature_start must be >= 1, got {self.temperature_start}")
         if self.planning_updates and self.trace_decay > 0:
             raise ValueError(f"{name}: planning_updates {self.planning_updates} needs trace_decay 0")
+        if self.expected_td and self.trace_decay > 0:
+            raise ValueError(f"{name}: expected_td needs trace_decay 0 (got {self.trace_decay})")
         cfg.in_unit_interval(
             name,
             gamma=self.gamma,
@@ -158,8 +171,9 @@ class TabularActorCritic(Tables, Agent):
         self.stochastic = np.zeros((self.n_states, self.n_actions), bool)
         """True once (s, a) has led to two different next states (slip): its critic steps alpha both ways."""
         self._obs: int | None = None
-        self.empirical_model = EmpiricalModel(self.n_actions) if self.config.planning_updates else None
-        """Every seen (s, a)'s outcomes, counted, with planning_updates."""
+        uses_model = self.config.planning_updates or self.config.expected_td
+        self.empirical_model = EmpiricalModel(self.n_actions) if uses_model else None
+        """Every seen (s, a)'s outcomes, counted, with planning_updates or expected_td."""
         c = self.config
         self.temperature_decay = max(
             c.temperature_decay_steps, round(c.temperature_decay_per_state * self.n_states)
@@ -216,13 +230,19 @@ class TabularActorCritic(Tables, Agent):
     ) -> None:
         """The one-step (or traced) update from the TD error of the transition just made."""
         c = self.config
-        delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
+        pair = s * self.n_actions + a
+        if c.expected_td and len(self.empirical_model.outcomes[pair]) > 1:  # it counts this step's outcome
+            delta = self._model_q(pair) - self.values[s]
+        else:  # (a pair seen with one outcome: its sample error, the same number without the rounding)
+            delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
         credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a])
         n = int(self.visits[s]) + 1  # a Python int: numpy scalar arithmetic costs microseconds a step
         self.visits[s] = n
         alpha = visit_step_size(c.critic_learning_rate, n, c.critic_learning_rate_decay)
         tracked = c.critic_positive_step != 1.0 or c.planning_updates  # both need to know what slipped
         up = self._critic_factor(s, a, s2, delta) if tracked else 1.0  # one-step only
+        if c.expected_td and delta > 0:
+            up = c.critic_positive_step
         beta = visit_step_size(c.actor_learning_rate, n, c.actor_learning_rate_decay)
         if c.trace_decay > 0:
             decay = c.gamma * c.trace_decay
@@ -289,7 +309,7 @@ class TabularActorCritic(Tables, Agent):
             self.next_states[s, a] = s2
         return self.config.critic_positive_step if delta > 0 and not self.stochastic[s, a] else 1.0
 
-    # ---- saving: the empirical model beside the tables, with planning_updates ----------------------
+    # ---- saving: the empirical model beside the tables, with planning_updates or expected_td -------
     def _save(self, folder: Path) -> None:
         super()._save(folder)
         if self.empirical_model is not None:
@@ -302,15 +322,16 @@ class TabularActorCritic(Tables, Agent):
         return state
 
     def _set_state(self, state: dict[str, Any]) -> None:
-        """The tables, and with planning_updates the model (checked before anything is installed)."""
+        """The tables, and the model if the agent keeps one (checked before anything is installed)."""
         model = None
         if self.empirical_model is not None:
-            model = staged_model(state, self.n_states, self.n_actions, "planning_updates")
+            needed_by = "planning_updates" if self.config.planning_updates else "expected_td"
+            model = staged_model(state, self.n_states, self.n_actions, needed_by)
         state.pop(MODEL_FILE, None)
         super()._set_state(state)
         if model is not None:
             self.empirical_model = model
-            self._planning = bool(self.stochastic.any())
+            self._planning = bool(self.config.planning_updates and self.stochastic.any())
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         states = obs - self.observation_space.start
