@@ -141,11 +141,10 @@ class TensorBoardLog:
         """A concrete function writing values[i] under tags[i] at step, called with (int64, float32[n])."""
         tf = self._tf
 
-        def write(step: Any, values: Any) -> Any:
+        def write(step: Any, values: Any) -> None:
             with self._writer.as_default():
                 for i, tag in enumerate(tags):
                     tf.summary.write(tag, values[i], step=step, metadata=self._metadata)
-            return tf.constant(0)
 
         signature = (tf.TensorSpec((), tf.int64), tf.TensorSpec((len(tags),), tf.float32))
         return tf.function(write, autograph=False).get_concrete_function(*signature)

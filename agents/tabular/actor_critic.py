@@ -171,10 +171,10 @@ class TabularActorCritic(Tables, Agent):
         self.stochastic = np.zeros((self.n_states, self.n_actions), bool)
         """True once (s, a) has led to two different next states (slip): its critic steps alpha both ways."""
         self._obs: int | None = None
-        uses_model = self.config.planning_updates or self.config.expected_td
+        c = self.config
+        uses_model = c.planning_updates or c.expected_td
         self.empirical_model = EmpiricalModel(self.n_actions) if uses_model else None
         """Every seen (s, a)'s outcomes, counted, with planning_updates or expected_td."""
-        c = self.config
         self.temperature_decay = max(
             c.temperature_decay_steps, round(c.temperature_decay_per_state * self.n_states)
         )
@@ -241,8 +241,6 @@ class TabularActorCritic(Tables, Agent):
         alpha = visit_step_size(c.critic_learning_rate, n, c.critic_learning_rate_decay)
         tracked = c.critic_positive_step != 1.0 or c.planning_updates  # both need to know what slipped
         up = self._critic_factor(s, a, s2, delta) if tracked else 1.0  # one-step only
-        if c.expected_td and delta > 0:
-            up = c.critic_positive_step
         beta = visit_step_size(c.actor_learning_rate, n, c.actor_learning_rate_decay)
         if c.trace_decay > 0:
             decay = c.gamma * c.trace_decay
@@ -295,7 +293,7 @@ class TabularActorCritic(Tables, Agent):
         self.preferences[s, a] += beta * (q[a] - value) * credit
 
     def _critic_factor(self, s: int, a: int, s2: int, delta: float) -> float:
-        """critic_positive_step for a positive error of a transition never seen to slip, else 1.
+        """critic_positive_step on a positive error of a pair never seen to slip (any: expected_td), else 1.
 
         The factor undoes the drag of the actor's own exploring on an on-policy critic (module docstring);
         on a transition whose outcome is random it would instead discount the env's risk (a 0.91-expectile
@@ -307,7 +305,8 @@ class TabularActorCritic(Tables, Agent):
             if seen >= 0:
                 self.stochastic[s, a] = True
             self.next_states[s, a] = s2
-        return self.config.critic_positive_step if delta > 0 and not self.stochastic[s, a] else 1.0
+        gated = self.stochastic[s, a] and not self.config.expected_td  # expected_td: the model averages slips
+        return self.config.critic_positive_step if delta > 0 and not gated else 1.0
 
     # ---- saving: the empirical model beside the tables, with planning_updates or expected_td -------
     def _save(self, folder: Path) -> None:
