@@ -11,7 +11,8 @@ planning_updates > 0, once the env has slipped, both are driven by the expected 
 model of the counted outcomes instead, for the env step's pair and for that many seen pairs a step (Dyna,
 S&B 8.2; `_expected_update`).
 With temperature_start T0 > 1 the actor acts by softmax(p / T), T falling from T0 to 1 (`temperature`;
-in no preset: round 14 of bench/tabular_study.md found it level with the preset at slip 0.1).
+in no preset: at slip 0.1 level with the preset in round 14 of bench/tabular_study.md, below it in
+round 15, with expected_td).
 
 Why the RobotMaze preset starts the critic at 100 with a slow critic (0.03) and a faster actor (0.1):
 while V(s) moves from V0 to V^pi(s), the TD errors at s sum to about (V^pi - V0) / alpha, and plain credit
@@ -20,6 +21,8 @@ whatever their advantages. From V0 = 0 it is positive: the first route to the go
 locked in (pi of the others ~ e^-20, never retried). From V0 = 100, above every return, it is negative:
 each action taken is pushed down while the critic descends, so the others are tried in turn
 (bench/tabular_study.md, round 4: report maps at slip 0, 91/120 -> 115/120 optimal with plain credit).
+Twice both steps at the same ratio (round 15) converged faster at slip 0.1 but missed the slip-0 optimum
+on two of 80 tuning maps with plain credit, so the slow pair stays.
 
 Why the preset's critic also steps ten times further up than down (`critic_positive_step` 10): an on-policy
 critic values the soft policy it follows, and a soft policy beside a mine scores far below its greedy route.
