@@ -65,6 +65,12 @@ def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
     return start + (end - start) * min(1.0, t / duration)
 
 
+def per_state_length(steps: int, per_state: float, n_states: int) -> int:
+    """max(steps, per_state x n_states): a length that grows with the state space (epsilon's decay, the
+    Gibbs temperature's fall, the tabular presets' budget)."""
+    return max(int(steps), round(per_state * n_states))
+
+
 class Agent:
     """Base of every agent: `Agent(env, *, seed=None, **hyperparameters)`.
 

@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium as gym
 
 from agents import saving
-from agents.base import Agent, env_id, make_env, read_config
+from agents.base import Agent, env_id, make_env, per_state_length, read_config
 
 AGENTS: dict[str, str] = {
     "actor-critic": "agents.deep.actor_critic:ActorCritic",
@@ -101,7 +101,7 @@ def preset_timesteps(entry: dict[str, Any], env: gym.Env) -> int | None:
     space = env.observation_space
     per_state = float(entry.get("timesteps_per_state", 0.0))
     n_states = int(space.n) if isinstance(space, gym.spaces.Discrete) else 0
-    return max(int(entry["timesteps"]), round(per_state * n_states))
+    return per_state_length(entry["timesteps"], per_state, n_states)
 
 
 def preset_envs(name: str) -> list[str]:

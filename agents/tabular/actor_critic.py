@@ -53,7 +53,7 @@ from typing import Any, Literal
 import numpy as np
 
 from agents import config as cfg
-from agents.base import Agent, linear_schedule
+from agents.base import Agent, linear_schedule, per_state_length
 from agents.tabular.common import Tables, visit_step_size
 from agents.tabular.model import MODEL_FILE, EmpiricalModel, read_model, staged_model
 
@@ -178,8 +178,8 @@ class TabularActorCritic(Tables, Agent):
         uses_model = c.planning_updates or c.expected_td
         self.empirical_model = EmpiricalModel(self.n_actions) if uses_model else None
         """Every seen (s, a)'s outcomes, counted, with planning_updates or expected_td."""
-        self.temperature_decay = max(
-            c.temperature_decay_steps, round(c.temperature_decay_per_state * self.n_states)
+        self.temperature_decay = per_state_length(
+            c.temperature_decay_steps, c.temperature_decay_per_state, self.n_states
         )
         """Env steps of the temperature's fall."""
         self._planning = False
@@ -200,7 +200,9 @@ class TabularActorCritic(Tables, Agent):
 
     def policy(self, s: int) -> np.ndarray:
         """pi(s, .): the actor's action probabilities in state s, softmax(p(s, .) / T)."""
-        return softmax(self.preferences[s] / self.temperature())
+        t, row = self.temperature(), self.preferences[s]
+        # without a temperature, no array division: 18.7 against 21.2 us a call (timeit, beside two runs)
+        return softmax(row if t == 1.0 else row / t)
 
     def _step(self) -> list[tuple[float, int]]:
         c = self.config
@@ -279,8 +281,8 @@ class TabularActorCritic(Tables, Agent):
         c, first = self.config, pair - pair % self.n_actions
         s, a = divmod(pair, self.n_actions)
         row = self.preferences[s].tolist()  # softmax on a list: numpy's per-call cost was 1/3 of planning's
-        if c.temperature_start != 1.0:
-            t = self.temperature()
+        t = self.temperature()
+        if t != 1.0:
             row = [p / t for p in row]
         top = max(row)
         weights = [math.exp(p - top) for p in row]

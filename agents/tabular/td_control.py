@@ -18,7 +18,7 @@ import numpy as np
 
 from agents import config as cfg
 from agents import saving
-from agents.base import Agent, linear_schedule
+from agents.base import Agent, linear_schedule, per_state_length
 from agents.replay import ReplayBuffer
 from agents.tabular.common import Tables, visit_step_size
 from agents.tabular.model import MODEL_FILE, EmpiricalModel, read_model, staged_model
@@ -115,7 +115,7 @@ class TDControl(Tables, Agent):
         self._obs: int | None = None
         self._next_action: int | None = None
         c = self.config
-        self.epsilon_decay = max(c.epsilon_decay_steps, round(c.epsilon_decay_per_state * self.n_states))
+        self.epsilon_decay = per_state_length(c.epsilon_decay_steps, c.epsilon_decay_per_state, self.n_states)
         """The length of the linear epsilon decay in env steps, for this state space."""
         sampled = c.replay_updates and not c.replay_expected
         self.replay_buffer = self._new_buffer() if sampled else None
