@@ -2,7 +2,7 @@
 
     python bench/offpolicy_speed.py [--algos td3,ddpg] [--env Pendulum-v1] [--steps 1500] [--repeats 3]
                                     [--variants float32,mixed_bfloat16,float32-xla] [--no-sb3] [--floor]
-                                    [--seed 0]
+                                    [--seed 0] [--sb3-preset-net]
 
 Each measurement is its own process (bench/common.py), TensorFlow and torch pinned to 1 thread: build the
 agent with rl-zoo3's hyperparameters for the env (ours: the preset with `learning_starts` 500; SB3: zoo.py's
@@ -18,6 +18,9 @@ transitions) at batch sizes 16, 64 and 256, and fits ms = fixed + rows x per-row
 costs whatever its size (op dispatch, control flow, the Adam and Polyak steps), `per_row` x 256 the
 arithmetic that grows with the batch. The table sets that arithmetic against SB3's whole env step: no
 overhead cut can take our step below it.
+
+`--sb3-preset-net` adds a side: SB3 with our preset's hidden layers as its `net_arch` (rl-zoo3's own
+hyperparameters otherwise), to show how much of a ratio is the preset's network and how much our code.
 """
 
 from __future__ import annotations
@@ -87,12 +90,21 @@ def floor(algo: str, env: str, seed: int = 0, calls: int = 200, threads: int = 1
     return {"update_ms": {str(k): v for k, v in ms.items()}, "fixed_ms": fixed, "per_row_ms": per_row}
 
 
-def sb3(algo: str, env: str, steps: int, seed: int = 0, threads: int = 1) -> dict[str, Any]:
+def sb3(
+    algo: str, env: str, steps: int, seed: int = 0, threads: int = 1, preset_net: bool = False
+) -> dict[str, Any]:
+    """SB3 with rl-zoo3's hyperparameters; with `preset_net`, our preset's hidden layers as its net_arch."""
     pinned = common.pin_threads("torch", threads)
     import zoo
 
     zoo.import_sb3()
-    model, _ = zoo.sb3_model(algo, env, seed=seed)
+    if preset_net:  # read from the preset file: this process does not import TensorFlow
+        from agents.registry import preset
+
+        net_arch = list(preset(algo, env)["hyperparameters"]["hidden"])
+    else:
+        net_arch = None
+    model, _ = zoo.sb3_model(algo, env, seed=seed, net_arch=net_arch)
     model.learning_starts = LEARNING_STARTS
     model.learn(WARMUP)
     started, cpu = time.perf_counter(), time.process_time()
@@ -111,9 +123,12 @@ def main() -> None:
     parser.add_argument("--no-sb3", action="store_true")
     parser.add_argument("--floor", action="store_true", help="also time our update alone at 3 batch sizes")
     parser.add_argument("--seed", type=int, default=0, help="the agents' seed (both sides)")
+    parser.add_argument("--sb3-preset-net", action="store_true", help="also SB3 with our preset's net_arch")
     args = parser.parse_args()
     common.stop_children_with_me()
     sides = [("ours", v) for v in args.variants.split(",")] + ([] if args.no_sb3 else [("sb3", "")])
+    if args.sb3_preset_net:
+        sides.append(("sb3", "preset-net"))
     results: dict[tuple[str, str, str], list[float]] = {}
     cpu_results: dict[tuple[str, str, str], list[float]] = {}
     for algo in args.algos.split(","):
@@ -122,6 +137,8 @@ def main() -> None:
                 task = dict(task=side, algo=algo, env=args.env, steps=args.steps, seed=args.seed, threads=1)
                 if side == "ours":
                     task["variant"] = variant
+                elif variant:
+                    task["preset_net"] = True
                 result = common.run_worker(common.BENCH / "offpolicy_speed.py", task, timeout=3600)
                 label = f"{algo} {side} {variant}".strip()
                 if "error" in result:
@@ -136,7 +153,7 @@ def main() -> None:
     rows = []
     for key in results:
         algo, side, variant = key
-        label = "SB3" if side == "sb3" else f"ours ({variant})"
+        label = f"ours ({variant})" if side == "ours" else "SB3 (our preset's net)" if variant else "SB3"
         row = [algo, label]
         for table in (results, cpu_results):
             median, reference = statistics.median(table[key]), table.get((algo, "sb3", ""))

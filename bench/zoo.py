@@ -143,9 +143,15 @@ def hyperparameters(algo: str, env_id: str) -> dict[str, Any]:
     return copy.deepcopy(HYPERPARAMS[algo][env_id])
 
 
-def sb3_model(algo: str, env_id: str, seed: int, total_timesteps: int | None = None) -> tuple[Any, Any]:
+def sb3_model(
+    algo: str,
+    env_id: str,
+    seed: int,
+    total_timesteps: int | None = None,
+    net_arch: list[int] | None = None,
+) -> tuple[Any, Any]:
     """(model, VecNormalize or None): SB3's `algo` with rl-zoo3's hyperparameters, on CPU, to be trained with
-    one `model.learn(total_timesteps)` (default: rl-zoo3's n_timesteps)."""
+    one `model.learn(total_timesteps)` (default: rl-zoo3's n_timesteps); `net_arch` replaces its networks."""
     import numpy as np
     from stable_baselines3 import A2C, DDPG, DQN, TD3
     from stable_baselines3.common.env_util import make_vec_env
@@ -153,6 +159,8 @@ def sb3_model(algo: str, env_id: str, seed: int, total_timesteps: int | None = N
     from stable_baselines3.common.vec_env import VecNormalize
 
     hp = hyperparameters(algo, env_id)
+    if net_arch is not None:
+        hp["policy_kwargs"] = {**hp.get("policy_kwargs", {}), "net_arch": list(net_arch)}
     n_timesteps = int(hp.pop("n_timesteps"))
     total = int(total_timesteps or n_timesteps)
     policy, n_envs, normalize = hp.pop("policy"), hp.pop("n_envs", 1), hp.pop("normalize", False)
