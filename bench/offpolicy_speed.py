@@ -97,13 +97,10 @@ def sb3(
     pinned = common.pin_threads("torch", threads)
     import zoo
 
-    zoo.import_sb3()
-    if preset_net:  # read from the preset file: this process does not import TensorFlow
-        from agents.registry import preset
+    from agents.registry import preset  # the preset file only: this process does not import TensorFlow
 
-        net_arch = list(preset(algo, env)["hyperparameters"]["hidden"])
-    else:
-        net_arch = None
+    zoo.import_sb3()
+    net_arch = list(preset(algo, env)["hyperparameters"]["hidden"]) if preset_net else None
     model, _ = zoo.sb3_model(algo, env, seed=seed, net_arch=net_arch)
     model.learning_starts = LEARNING_STARTS
     model.learn(WARMUP)
