@@ -328,5 +328,11 @@ def load_json(path: Path) -> Any:
     return json.loads(Path(path).read_text())
 
 
+def refuse_to_overwrite(path: Path, key: str, hint: str) -> None:
+    """Exit 2 before a run whose output file already holds finished measurements (under `key`)."""
+    if path.is_file() and load_json(path).get(key):
+        fail(f"{path} holds finished measurements: {hint}, or delete the file to start over")
+
+
 def log(message: str) -> None:
     print(f"[{datetime.now(timezone.utc):%H:%M:%S}] {message}", flush=True)

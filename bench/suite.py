@@ -175,15 +175,21 @@ def side_cells(
     return cells, summary
 
 
+def below(value: float, bound: float) -> str:
+    """'value < bound' with the decimals that tell them apart (93.46 < 93.5, not 93.5 < 93.5)."""
+    digits = 1
+    while digits < 4 and f"{value:,.{digits}f}" == f"{bound:,.{digits}f}":
+        digits += 1
+    return f"{value:,.{digits}f} < {bound:,.{digits}f}"
+
+
 def verdict(row: Row, ours: dict[str, Any], theirs: dict[str, Any], n: int) -> str:
     if ours["n_ok"] == 0:
         return "not measured"
     misses = []
     target = theirs.get("mean", float("nan")) if row.defaults else row.target
     if not ours["mean"] >= target:
-        misses.append(
-            f"mean {ours['mean']:,.1f} < {target:,.1f}" + (" (SB3's defaults)" if row.defaults else "")
-        )
+        misses.append(f"mean {below(ours['mean'], target)}" + (" (SB3's defaults)" if row.defaults else ""))
     if ours["failed"] or (ours["learned"] < n and not row.defaults):  # defaults: only "no worse than SB3's"
         misses.append(f"{n - ours['learned']} of {n} seeds did not learn")
     ratio = ours["seconds"] / theirs["seconds"] if theirs.get("n_ok") else None
@@ -303,6 +309,8 @@ def main() -> None:
     tag = "_quick" if args.quick else ""
     raw = args.raw or common.OUT / f"suite{tag}.json"
     out = args.out or (common.OUT / "suite_quick.md" if args.quick else common.BENCH / "suite.md")
+    if not (args.report or args.resume):  # a re-run once rewrote a finished run's raw JSON with nothing
+        common.refuse_to_overwrite(raw, "results", f"--resume keeps them, --report {raw} rewrites the table")
     results = common.load_json(args.report) if args.report else run(args, raw)
     text = markdown(results)
     out.parent.mkdir(parents=True, exist_ok=True)

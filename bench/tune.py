@@ -162,6 +162,7 @@ def main() -> None:
     grid_configs = configs(grid, fixed)
     stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
     out = args.out or common.OUT / f"tune_{args.agent}_{args.env}_{stamp}.json"
+    common.refuse_to_overwrite(out, "runs", "give another --out")
     results: dict[str, Any] = {
         "machine": common.machine(), "command": " ".join(["python bench/tune.py", *sys.argv[1:]]),
         "agent": args.agent, "env": args.env, "budget": args.budget, "seeds": seeds, "threshold": threshold,
