@@ -96,7 +96,10 @@ def parse_value(cls: type, owner: str, name: str, text: str) -> Any:
             value = float(text)
         elif origin is tuple:
             item = typing.get_args(kind)[0]
-            value = tuple(item(p) for p in text.replace(" ", "").split(",") if p)
+            inner = text.replace(" ", "")
+            if inner[:1] + inner[-1:] in ("[]", "()"):  # the JSON form bench/tune.py's --grid takes
+                inner = inner[1:-1]
+            value = tuple(item(p) for p in inner.split(",") if p)
         else:
             value = text
     except ValueError:

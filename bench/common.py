@@ -330,7 +330,13 @@ def load_json(path: Path) -> Any:
 
 def refuse_to_overwrite(path: Path, key: str, hint: str) -> None:
     """Exit 2 before a run whose output file already holds finished measurements (under `key`)."""
-    if path.is_file() and load_json(path).get(key):
+    if not path.is_file():
+        return
+    try:
+        finished = load_json(path).get(key)
+    except (ValueError, AttributeError):  # not JSON, or not a dict: not ours to overwrite either
+        fail(f"{path} exists and is not a results file: move it away or give another path")
+    if finished:
         fail(f"{path} holds finished measurements: {hint}, or delete the file to start over")
 
 

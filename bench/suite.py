@@ -309,7 +309,7 @@ def main() -> None:
     tag = "_quick" if args.quick else ""
     raw = args.raw or common.OUT / f"suite{tag}.json"
     out = args.out or (common.OUT / "suite_quick.md" if args.quick else common.BENCH / "suite.md")
-    if not (args.report or args.resume):  # a re-run once rewrote a finished run's raw JSON with nothing
+    if not (args.report or args.resume or args.quick):  # a re-run once emptied a finished run's raw JSON
         common.refuse_to_overwrite(raw, "results", f"--resume keeps them, --report {raw} rewrites the table")
     results = common.load_json(args.report) if args.report else run(args, raw)
     text = markdown(results)

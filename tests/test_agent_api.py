@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import agents
-from agents import Agent, QLearning, Sarsa, TabularActorCritic, load_agent, make_agent
+from agents import TD3, Agent, QLearning, Sarsa, TabularActorCritic, load_agent, make_agent
 from agents.config import parse_value
 from agents.tabular.td_control import TDConfig
 
@@ -134,6 +134,15 @@ def test_parse_value_types_text_by_the_declared_type() -> None:
         parse_value(TDConfig, "QLearning", "epsilon_decay_steps", "1.5")
     with pytest.raises(TypeError, match="unknown hyperparameter 'alpha'"):
         parse_value(TDConfig, "QLearning", "alpha", "0.1")
+
+
+def test_a_network_size_reads_with_or_without_brackets() -> None:
+    """`--set hidden=400,300` and the `[400,300]` that bench/tune.py's --grid takes (and its logs quote)."""
+    for text in ("400,300", "[400, 300]", "(400,300)", "64"):
+        expected = (64,) if text == "64" else (400, 300)
+        assert parse_value(TD3.Config, "TD3", "hidden", text) == expected
+    with pytest.raises(ValueError, match="hidden"):
+        parse_value(TD3.Config, "TD3", "hidden", "[400;300]")
 
 
 def test_spaces_an_agent_cannot_handle_are_refused_by_name() -> None:

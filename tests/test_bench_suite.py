@@ -42,3 +42,13 @@ def test_tuning_refuses_to_overwrite_finished_runs(tmp_path):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "--out" in lines[0] and str(out) in lines[0], done.stderr
     assert json.loads(out.read_text()) == finished
+
+
+def test_a_file_that_is_not_results_is_not_overwritten_either(tmp_path):
+    raw = tmp_path / "notes.json"
+    raw.write_text("my notes, not JSON")
+    command = [sys.executable, "bench/suite.py", "--rows", "td3-mcc", "--seeds", "1000", "--raw", str(raw)]
+    done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and "not a results file" in done.stderr
+    assert raw.read_text() == "my notes, not JSON"
