@@ -13,18 +13,24 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
+def refusal(*args: str) -> str:
+    """Run a bench script that must refuse to start: exit 2 with one line on stderr, which is returned."""
+    done = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    return lines[0]
+
+
 def test_the_suite_refuses_to_overwrite_finished_measurements(tmp_path):
     raw = tmp_path / "suite.json"
     finished = {"results": [{"row": "td3-mcc", "side": "ours", "seed": 1000, "final_mean": 93.6}]}
     raw.write_text(json.dumps(finished))
-    command = [sys.executable, "bench/suite.py", "--rows", "td3-mcc", "--seeds", "1000", "--sides", "ours"]
-    done = subprocess.run(
-        [*command, "--raw", str(raw), "--out", str(tmp_path / "suite.md")],
-        cwd=REPO, capture_output=True, text=True, timeout=120,
+    line = refusal(
+        "bench/suite.py", "--rows", "td3-mcc", "--seeds", "1000", "--sides", "ours",
+        "--raw", str(raw), "--out", str(tmp_path / "suite.md"),
     )  # fmt: skip
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--resume" in lines[0] and str(raw) in lines[0], done.stderr
+    assert "--resume" in line and str(raw) in line
     assert json.loads(raw.read_text()) == finished  # untouched
     assert not (tmp_path / "suite.md").exists()
 
@@ -33,22 +39,17 @@ def test_tuning_refuses_to_overwrite_finished_runs(tmp_path):
     out = tmp_path / "tune.json"
     finished = {"runs": [{"seed": 0, "final_mean": 93.5}]}
     out.write_text(json.dumps(finished))
-    command = [sys.executable, "bench/tune.py", "--agent", "td3", "--env", "Pendulum-v1", "--seeds", "0"]
-    done = subprocess.run(
-        [*command, "--budget", "1000", "--threshold", "none", "--out", str(out)],
-        cwd=REPO, capture_output=True, text=True, timeout=120,
+    line = refusal(
+        "bench/tune.py", "--agent", "td3", "--env", "Pendulum-v1", "--seeds", "0",
+        "--budget", "1000", "--threshold", "none", "--out", str(out),
     )  # fmt: skip
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--out" in lines[0] and str(out) in lines[0], done.stderr
+    assert "--out" in line and str(out) in line
     assert json.loads(out.read_text()) == finished
 
 
 def test_a_file_that_is_not_results_is_not_overwritten_either(tmp_path):
     raw = tmp_path / "notes.json"
     raw.write_text("my notes, not JSON")
-    command = [sys.executable, "bench/suite.py", "--rows", "td3-mcc", "--seeds", "1000", "--raw", str(raw)]
-    done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2, done.stderr
-    assert len(done.stderr.strip().splitlines()) == 1 and "not a results file" in done.stderr
+    line = refusal("bench/suite.py", "--rows", "td3-mcc", "--seeds", "1000", "--raw", str(raw))
+    assert "not a results file" in line
     assert raw.read_text() == "my notes, not JSON"
