@@ -4,11 +4,11 @@
 
 The return is undiscounted, +100 at the flag minus 0.1 a^2 a step, so a policy that spends less energy
 scores higher however long it takes (within 999 steps). Energy pumping, a = m sign(v) (pushing along the
-velocity; the first push, from rest, leftwards) reaches the flag from every start at a throttle m of 0.2 or
-more, not at 0.1 (the table says which). It shows how far the 93.5 that rl-zoo3's TD3 reaches is from what
-the env allows on the same start states: an agent trained with gamma 0.99 is paid to arrive soon, not to
-save energy. Each episode resets with its seed, as `agents.evaluate` does, so the start states are the
-ones bench/suite.py (10000-10019) and bench/tune.py (20000-20099) evaluate on.
+velocity; the first push, from rest, leftwards) reaches the flag from every one of these starts at a
+throttle m of 0.2 or more, not at 0.1 (the table says which). It shows how far the 93.5 that rl-zoo3's
+TD3 reaches is from what the env allows on the same start states: an agent trained with gamma 0.99 is paid
+to arrive soon, not to save energy. Each episode resets with its seed, as `agents.evaluate` does, so the
+start states are the ones bench/suite.py (10000-10019) and bench/tune.py (20000-20099) evaluate on.
 """
 
 from __future__ import annotations
