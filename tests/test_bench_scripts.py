@@ -1,6 +1,8 @@
-"""bench/suite.py and tune.py keep what a finished run measured: a second run into the same file is refused.
+"""The bench scripts, each run as a user runs it (a subprocess).
 
-A re-run without --resume used to rewrite the raw file with no results before its first measurement.
+bench/suite.py and tune.py keep what a finished run measured: a second run into the same file is refused (a
+re-run without --resume used to rewrite the raw file with no results before its first measurement).
+bench/mcc_ceiling.py gives the hand controller's returns that bench/tuning_td3.md and the README quote.
 """
 
 from __future__ import annotations
@@ -13,9 +15,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+
+
 def refusal(*args: str) -> str:
     """Run a bench script that must refuse to start: exit 2 with one line on stderr, which is returned."""
-    done = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+    done = run(*args)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1, done.stderr
@@ -53,3 +59,18 @@ def test_a_file_that_is_not_results_is_not_overwritten_either(tmp_path):
     line = refusal("bench/suite.py", "--rows", "td3-mcc", "--seeds", "1000", "--raw", str(raw))
     assert "not a results file" in line
     assert raw.read_text() == "my notes, not JSON"
+
+
+def test_pumping_reaches_the_flag_at_low_throttle_and_scores_above_full_throttle():
+    done = run("bench/mcc_ceiling.py", "--episodes", "10000-10002", "--throttles", "0.1,0.2,1.0")
+    assert done.returncode == 0, done.stderr
+    table = [line.strip("| ").split(" | ") for line in done.stdout.splitlines()[2:]]
+    rows = {cells[1]: cells for cells in table}  # throttle -> episode seeds, throttle, reached, mean, spread
+    assert rows["0.1"][2] == "0/3" and float(rows["0.1"][3]) == -1.0  # 999 steps at 0.001 each, no flag
+    assert rows["0.2"][2] == rows["1"][2] == "3/3"
+    full, low = float(rows["1"][3]), float(rows["0.2"][3])
+    assert 90.0 < full < 93.5 < 98.0 < low < 100.0  # 100 less 0.1 a^2 a step: less energy, a higher return
+
+
+def test_a_bad_seed_list_exits_2_with_one_line():
+    assert "10002-10000" in refusal("bench/mcc_ceiling.py", "--episodes", "10002-10000")
