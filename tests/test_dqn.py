@@ -69,8 +69,12 @@ def test_replay_ring_buffer_keeps_the_latest_and_round_trips():
 @pytest.mark.slow
 def test_cartpole_short_run_clearly_improves():
     # rl-zoo3's update schedule (the preset's until 2026-12-22), which the bounds below were measured with
-    hp = {**preset("dqn", "CartPole-v1")["hyperparameters"], "epsilon_decay_steps": 4000}
-    hp.update(train_freq=256, gradient_steps=128)
+    hp = {
+        **preset("dqn", "CartPole-v1")["hyperparameters"],
+        "epsilon_decay_steps": 4000,
+        "train_freq": 256,
+        "gradient_steps": 128,
+    }
     agent = DQN("CartPole-v1", seed=0, **hp).learn(8000)
     returns = evaluate(agent, "CartPole-v1", n_episodes=10, seed=123)
     # A random policy averages about 22. Greedy means after 8k steps, seed 0-3: 149, 203, 214, 105 on an
