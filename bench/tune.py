@@ -2,7 +2,7 @@
 
     python bench/tune.py --agent actor-critic --env CartPole-v1 --seeds 0-9 --budget 100000 \\
         --grid actor_learning_rate=1e-3,2e-3 --grid n_envs=4,8 [--set gamma=0.99] [--every 2500] \\
-        [--threshold auto|none|X] [--episodes 20] [--parallel 2] [--out bench/out/tune_....json]
+        [--threshold auto|none|X] [--episodes 20] [--sb3 a2c] [--parallel 2] [--out bench/out/tune_....json]
 
 Each config is the agent's preset for the env (make_agent) with the --set values, then one combination of the
 --grid values (JSON values: 1e-3, true, [64,64]; a list's commas stay inside its brackets). Only tuning seeds
@@ -15,6 +15,9 @@ episodes reset with seeds 20000, 20001, ..., not the report's 10000-10019.
   the lowest median steps, then the lowest IQM.
 - Otherwise (or --threshold none): train the budget, evaluate once; report the final greedy mean, best
   first by IQM.
+With `--sb3 ALGO`, SB3's ALGO with rl-zoo3's hyperparameters runs on the same tuning seeds and episodes as
+one more config, {"sb3": ALGO}: a bar measured where the candidates are (tuning episodes are not the
+report's).
 Statistics by experiment/stats.py: median, IQM [95% bootstrap CI], min-max, the seeds. Writes the raw runs
 and the ranking as JSON (rewritten after every run).
 """
@@ -148,6 +151,7 @@ def main() -> None:
     parser.add_argument("--every", type=int, help="steps between evaluations (default max(2500, budget/40))")
     parser.add_argument("--threshold", default="auto", help="auto (the env's reward_threshold), none, or X")
     parser.add_argument("--episodes", type=int, default=20, help="greedy evaluation episodes")
+    parser.add_argument("--sb3", metavar="ALGO", help="also SB3's ALGO (rl-zoo3 hyperparameters): a bar")
     parser.add_argument("--parallel", type=int, default=1, choices=(1, 2), help="runs at once")
     parser.add_argument("--timeout", type=float, help="seconds per run (default 600 + budget/20)")
     parser.add_argument(
@@ -160,14 +164,21 @@ def main() -> None:
     threshold = threshold_of(args.threshold, args.env)
     every = (args.every or max(2500, args.budget // 40)) if threshold is not None else 0
     grid_configs = configs(grid, fixed)
+    if args.sb3:
+        import zoo
+
+        try:
+            zoo.hyperparameters(args.sb3, args.env)
+        except KeyError as err:
+            common.fail(f"--sb3: {err.args[0]}")
     stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
     out = args.out or common.OUT / f"tune_{args.agent}_{args.env}_{stamp}.json"
     common.refuse_to_overwrite(out, "runs", "give another --out")
     results: dict[str, Any] = {
         "machine": common.machine(), "command": " ".join(["python bench/tune.py", *sys.argv[1:]]),
         "agent": args.agent, "env": args.env, "budget": args.budget, "seeds": seeds, "threshold": threshold,
-        "every": every, "episodes": args.episodes, "eval_seed": EVAL_SEED, "configs": grid_configs,
-        "runs": [],
+        "every": every, "episodes": args.episodes, "eval_seed": EVAL_SEED,
+        "configs": grid_configs + ([{"sb3": args.sb3}] if args.sb3 else []), "runs": [],
     }  # fmt: skip
     jobs = []
     for seed in seeds:  # seed by seed, the configs alternating: a drift of the machine hits all alike
@@ -177,15 +188,21 @@ def main() -> None:
                         overrides=config, config_index=i, threads=1)  # fmt: skip
             jobs.append(dict(script=WORKER, task=task, timeout=args.timeout or 600 + args.budget / 20,
                              label=f"config {i} seed {seed}", group=i, size=1))  # fmt: skip
-    common.log(
-        f"{len(grid_configs)} configs x {len(seeds)} seeds = {len(jobs)} runs, {args.parallel} at a time"
-    )
+        if args.sb3:
+            i = len(grid_configs)
+            task = dict(task="train_sb3", algo=args.sb3, env=args.env, seed=seed, budget=args.budget,
+                        episodes=args.episodes, eval_seed=EVAL_SEED, every=every, threshold=threshold,
+                        overrides={"sb3": args.sb3}, config_index=i, threads=1)  # fmt: skip
+            jobs.append(dict(script=WORKER, task=task, timeout=args.timeout or 600 + args.budget / 10,
+                             label=f"SB3 {args.sb3} seed {seed}", group=i, size=1))  # fmt: skip
+    n_configs = len(results["configs"])
+    common.log(f"{n_configs} configs x {len(seeds)} seeds = {len(jobs)} runs, {args.parallel} at a time")
 
     def on_result(job: dict[str, Any], res: dict[str, Any]) -> str:
         if threshold is None:
             res.pop("curve", None)  # one point: the final evaluation, already in final_mean
         results["runs"].append(res)
-        results["ranking"] = rank(results["runs"], len(grid_configs), threshold)
+        results["ranking"] = rank(results["runs"], len(results["configs"]), threshold)
         common.save_json(out, results)
         if "error" in res or "skipped" in res:
             return f"FAILED: {res.get('error') or res['skipped']}"

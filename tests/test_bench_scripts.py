@@ -74,3 +74,13 @@ def test_pumping_reaches_the_flag_at_low_throttle_and_scores_above_full_throttle
 
 def test_a_bad_seed_list_exits_2_with_one_line():
     assert "10002-10000" in refusal("bench/mcc_ceiling.py", "--episodes", "10002-10000")
+
+
+def test_tuning_refuses_an_sb3_bar_rl_zoo3_has_no_entry_for(tmp_path):
+    out = tmp_path / "tune.json"
+    line = refusal(
+        "bench/tune.py", "--agent", "actor-critic", "--env", "Pendulum-v1", "--seeds", "0",
+        "--budget", "1000", "--threshold", "none", "--sb3", "dqn", "--out", str(out),
+    )  # fmt: skip
+    assert "dqn" in line and "Pendulum-v1" in line and "CartPole-v1" in line
+    assert not out.exists()
