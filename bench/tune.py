@@ -174,35 +174,32 @@ def main() -> None:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
     out = args.out or common.OUT / f"tune_{args.agent}_{args.env}_{stamp}.json"
     common.refuse_to_overwrite(out, "runs", "give another --out")
+    all_configs = grid_configs + ([{"sb3": args.sb3}] if args.sb3 else [])
     results: dict[str, Any] = {
         "machine": common.machine(), "command": " ".join(["python bench/tune.py", *sys.argv[1:]]),
         "agent": args.agent, "env": args.env, "budget": args.budget, "seeds": seeds, "threshold": threshold,
-        "every": every, "episodes": args.episodes, "eval_seed": EVAL_SEED,
-        "configs": grid_configs + ([{"sb3": args.sb3}] if args.sb3 else []), "runs": [],
+        "every": every, "episodes": args.episodes, "eval_seed": EVAL_SEED, "configs": all_configs, "runs": [],
     }  # fmt: skip
     jobs = []
     for seed in seeds:  # seed by seed, the configs alternating: a drift of the machine hits all alike
-        for i, config in enumerate(grid_configs):
-            task = dict(task="train_ours", agent=args.agent, env=args.env, seed=seed, budget=args.budget,
-                        episodes=args.episodes, eval_seed=EVAL_SEED, every=every, threshold=threshold,
-                        overrides=config, config_index=i, threads=1)  # fmt: skip
-            jobs.append(dict(script=WORKER, task=task, timeout=args.timeout or 600 + args.budget / 20,
-                             label=f"config {i} seed {seed}", group=i, size=1))  # fmt: skip
-        if args.sb3:
-            i = len(grid_configs)
-            task = dict(task="train_sb3", algo=args.sb3, env=args.env, seed=seed, budget=args.budget,
-                        episodes=args.episodes, eval_seed=EVAL_SEED, every=every, threshold=threshold,
-                        overrides={"sb3": args.sb3}, config_index=i, threads=1)  # fmt: skip
-            jobs.append(dict(script=WORKER, task=task, timeout=args.timeout or 600 + args.budget / 10,
-                             label=f"SB3 {args.sb3} seed {seed}", group=i, size=1))  # fmt: skip
-    n_configs = len(results["configs"])
-    common.log(f"{n_configs} configs x {len(seeds)} seeds = {len(jobs)} runs, {args.parallel} at a time")
+        for i, config in enumerate(all_configs):
+            sb3 = "sb3" in config  # SB3's side: rl-zoo3's hyperparameters, slower than ours
+            side = dict(task="train_sb3", algo=args.sb3) if sb3 else dict(task="train_ours", agent=args.agent)
+            task = dict(**side, env=args.env, seed=seed, budget=args.budget, episodes=args.episodes,
+                        eval_seed=EVAL_SEED, every=every, threshold=threshold, overrides=config,
+                        config_index=i, threads=1)  # fmt: skip
+            timeout = args.timeout or 600 + args.budget / (10 if sb3 else 20)
+            label = f"SB3 {args.sb3} seed {seed}" if sb3 else f"config {i} seed {seed}"
+            jobs.append(dict(script=WORKER, task=task, timeout=timeout, label=label, group=i, size=1))
+    common.log(
+        f"{len(all_configs)} configs x {len(seeds)} seeds = {len(jobs)} runs, {args.parallel} at a time"
+    )
 
     def on_result(job: dict[str, Any], res: dict[str, Any]) -> str:
         if threshold is None:
             res.pop("curve", None)  # one point: the final evaluation, already in final_mean
         results["runs"].append(res)
-        results["ranking"] = rank(results["runs"], len(results["configs"]), threshold)
+        results["ranking"] = rank(results["runs"], len(all_configs), threshold)
         common.save_json(out, results)
         if "error" in res or "skipped" in res:
             return f"FAILED: {res.get('error') or res['skipped']}"
