@@ -131,6 +131,25 @@ def test_exploration_noise_is_relative_to_the_action_range():
     np.testing.assert_allclose(spread, 0.1 * np.array([1.5, 2.5]), rtol=0.06)  # sigma x half the range
 
 
+def test_noise_sigma_falls_linearly_to_its_final_value_and_then_stays():
+    hp = {**FAST, "learning_starts": 0, "noise_std": 0.5, "noise_std_final": 0.1, "noise_decay_steps": 200}
+    agent = DDPG(Reach(), seed=4, **hp)
+    obs = np.zeros(3, np.float32)
+    mean = agent.predict(obs)
+    agent.num_timesteps = 100  # halfway: sigma 0.3, measured as the spread of the explored actions
+    spread = np.std([agent._explore(obs) - mean for _ in range(4000)], axis=0)
+    np.testing.assert_allclose(spread, 0.3 * np.array([1.5, 2.5]), rtol=0.06)
+    agent.num_timesteps = 1000
+    agent._explore(obs)
+    np.testing.assert_allclose(agent._noise.sigma, [0.1, 0.1])
+    with pytest.raises(ValueError, match="noise_decay_steps must be > 0"):
+        DDPG(Reach(), noise_std_final=0.1)
+    with pytest.raises(ValueError, match="noise_decay_steps needs a noise_std_final"):
+        DDPG(Reach(), noise_decay_steps=100)
+    with pytest.raises(ValueError, match="noise_std_final must be >= 0"):
+        DDPG(Reach(), noise_std_final=-0.1, noise_decay_steps=100)
+
+
 def test_ornstein_uhlenbeck_noise_is_correlated_restarts_with_each_episode_and_is_saved(tmp_path):
     noise, rng = OrnsteinUhlenbeckNoise(np.full(1, 0.5)), np.random.default_rng(0)
     path = np.array([noise(rng)[0] for _ in range(2000)])
@@ -231,6 +250,8 @@ def test_policy_delay_counts_critic_updates_over_the_whole_run():
 def test_resume_is_exact(tmp_path, cls, noise):
     """2 x 200 steps equal 200 + save/load + 200 (200 ends Pendulum's first episode), and 150 + 250 too."""
     hp = {**FAST, "action_noise": noise, "buffer_size": 300, "train_freq": 5, "gradient_steps": 5}
+    if noise == "ornstein-uhlenbeck":  # and a sigma that falls over the run, across the save
+        hp.update(noise_std_final=0.02, noise_decay_steps=300)
     whole = cls("Pendulum-v1", seed=10, **hp).learn(400)  # the ring buffer wraps after the load
     cls("Pendulum-v1", seed=10, **hp).learn(200).save(tmp_path / "half")
     resumed = cls.load(tmp_path / "half").learn(200)

@@ -23,6 +23,7 @@ import numpy as np
 import tensorflow as tf
 
 from agents import config as cfg
+from agents.base import linear_schedule
 from agents.deep import networks
 from agents.deep.noise import make_noise
 from agents.deep.off_policy import OffPolicyAgent
@@ -51,6 +52,11 @@ class DDPGConfig:
     """Exploration noise: independent Gaussian, or temporally correlated Ornstein-Uhlenbeck (SB3's)."""
     noise_std: float = 0.1
     """The noise's sigma in every action dimension, relative to half the action range; 0 explores none."""
+    noise_std_final: float | None = None
+    """Where sigma ends: it falls linearly from `noise_std` over `noise_decay_steps` env steps, then stays
+    (rl-zoo3's noise_std_final). None keeps it at `noise_std`."""
+    noise_decay_steps: int = 0
+    """Env steps of that fall, from the start of training (counted as DQN counts epsilon's decay)."""
     hidden: tuple[int, ...] = (400, 300)
     """Units of the hidden layers of build_actor's and build_critic's MLPs."""
     activation: str = "relu"
@@ -67,6 +73,11 @@ class DDPGConfig:
         cfg.positive(name, buffer_size=self.buffer_size, batch_size=self.batch_size)
         cfg.positive(name, train_freq=self.train_freq, gradient_steps=self.gradient_steps)
         cfg.non_negative(name, learning_starts=self.learning_starts, noise_std=self.noise_std)
+        if self.noise_std_final is not None:
+            cfg.non_negative(name, noise_std_final=self.noise_std_final)
+            cfg.positive(name, noise_decay_steps=self.noise_decay_steps)
+        elif self.noise_decay_steps:
+            raise ValueError(f"{name}: noise_decay_steps needs a noise_std_final to fall to")
         cfg.layer_sizes(name, self.hidden)
         cfg.activation(name, self.activation)
 
@@ -225,8 +236,12 @@ class DDPG(OffPolicyAgent):
 
     def _explore(self, obs: np.ndarray) -> np.ndarray:
         """Uniform random actions before `learning_starts`; then mu(s) plus noise, clipped to the bounds."""
-        if self.num_timesteps < self.config.learning_starts:
+        c = self.config
+        if self.num_timesteps < c.learning_starts:
             return self.rng.uniform(self._low, self._high).astype(np.float32)
+        if c.noise_std_final is not None:  # a function of the step count, so a resumed run is exact
+            sigma = linear_schedule(c.noise_std, c.noise_std_final, c.noise_decay_steps, self.num_timesteps)
+            self._noise.sigma = np.full_like(self._noise.sigma, sigma)
         action = self.acting_output(obs[None])[0] + self._half_range * self._noise(self.rng)
         return np.clip(action, self._low, self._high).astype(np.float32)
 
