@@ -13,8 +13,9 @@ target is met: our mean >= the target, no seed failed to learn (a return below h
 policy's to rl-zoo3's score, or a failed measurement), and our median seconds <= the allowed share of SB3's.
 A killed, crashed or timed-out measurement stays in the table as failed. Raw results: bench/out/suite.json
 (with --quick: suite_quick.*), rewritten after every measurement; `--resume` keeps its finished
-measurements and runs the rest. `--sides ours` (or `sb3`) runs one side only, for rows whose other side
-costs hours; the table then says the other side was not measured, and no such row is met.
+measurements and runs the rest (and refuses rows, seeds or sides that would leave some of them out).
+`--sides ours` (or `sb3`) runs one side only, for rows whose other side costs hours; the table then says
+the other side was not measured, and no such row is met.
 """
 
 from __future__ import annotations
@@ -102,10 +103,12 @@ def run(args: argparse.Namespace, raw_path: Path) -> dict[str, Any]:
     jobs = plan(rows, seeds, args.episodes, args.timeout, args.sides)
     wanted = {key(j["task"]) for j in jobs}
     previous = common.load_json(raw_path) if args.resume and raw_path.is_file() else None
-    kept = [
-        r for r in (previous or {}).get("results", [])
-        if "error" not in r and "skipped" not in r and key(r) in wanted
-    ]  # fmt: skip
+    finished = [r for r in (previous or {}).get("results", []) if "error" not in r and "skipped" not in r]
+    outside = sorted({f"{r['row']} {r['side']} {r['seed']}" for r in finished if key(r) not in wanted})
+    if outside:  # the file is rewritten with this run's measurements only: they would be lost
+        common.fail(f"--resume would drop finished measurements of {raw_path} ({', '.join(outside)}): "
+                    "give --rows, --seeds and --sides that include them")  # fmt: skip
+    kept = [r for r in finished if key(r) in wanted]
     results: dict[str, Any] = {
         "machine": common.machine(),
         "command": " ".join(["python bench/suite.py", *sys.argv[1:]]),

@@ -41,6 +41,19 @@ def test_the_suite_refuses_to_overwrite_finished_measurements(tmp_path):
     assert not (tmp_path / "suite.md").exists()
 
 
+def test_a_resume_that_would_drop_finished_measurements_is_refused(tmp_path):
+    raw = tmp_path / "suite.json"
+    finished = {"results": [{"row": "td3-mcc", "side": "ours", "seed": s, "budget": 300000, "episodes": 20,
+                             "final_mean": 93.6} for s in (1000, 1001)]}  # fmt: skip
+    raw.write_text(json.dumps(finished))
+    line = refusal(
+        "bench/suite.py", "--rows", "td3-mcc", "--seeds", "1000", "--sides", "ours", "--resume",
+        "--raw", str(raw), "--out", str(tmp_path / "suite.md"),
+    )  # fmt: skip
+    assert "td3-mcc ours 1001" in line and "--seeds" in line
+    assert json.loads(raw.read_text()) == finished  # untouched
+
+
 def test_tuning_refuses_to_overwrite_finished_runs(tmp_path):
     out = tmp_path / "tune.json"
     finished = {"runs": [{"seed": 0, "final_mean": 93.5}]}
