@@ -241,7 +241,7 @@ class DDPG(OffPolicyAgent):
             return self.rng.uniform(self._low, self._high).astype(np.float32)
         if c.noise_std_final is not None:  # a function of the step count, so a resumed run is exact
             sigma = linear_schedule(c.noise_std, c.noise_std_final, c.noise_decay_steps, self.num_timesteps)
-            self._noise.sigma = np.full_like(self._noise.sigma, sigma)
+            self._noise.sigma[...] = sigma  # in place: the noise owns its sigma array
         action = self.acting_output(obs[None])[0] + self._half_range * self._noise(self.rng)
         return np.clip(action, self._low, self._high).astype(np.float32)
 
