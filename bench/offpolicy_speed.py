@@ -2,7 +2,7 @@
 
     python bench/offpolicy_speed.py [--algos td3,ddpg] [--env Pendulum-v1] [--steps 1500] [--repeats 3]
                                     [--variants float32,mixed_bfloat16,float32-xla] [--no-sb3] [--floor]
-                                    [--seed 0] [--sb3-preset-net]
+                                    [--seed 0] [--sb3-preset-net] [--set batch_size=128]
 
 Each measurement is its own process (bench/common.py), TensorFlow and torch pinned to 1 thread: build the
 agent with rl-zoo3's hyperparameters for the env (ours: the preset with `learning_starts` 500; SB3: zoo.py's
@@ -19,6 +19,10 @@ costs whatever its size (op dispatch, control flow, the Adam and Polyak steps), 
 arithmetic that grows with the batch. The table sets that arithmetic against SB3's whole env step: no
 overhead cut can take our step below it.
 
+`--set KEY=VALUE` (repeatable) changes our preset in every variant of ours, so a candidate's speed is set
+against SB3's in one run (bench/tuning_td3.md, Rule L3: where the host's speed drifts, a bar set against
+another hour's SB3 figure is unsound).
+
 `--sb3-preset-net` adds a side: SB3 with our preset's hidden layers as its `net_arch` (rl-zoo3's own
 hyperparameters otherwise), to show how much of a ratio is the preset's network and how much our code.
 """
@@ -26,6 +30,7 @@ hyperparameters otherwise), to show how much of a ratio is the preset's network 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import sys
@@ -33,6 +38,7 @@ import time
 from typing import Any
 
 import common
+import tune
 
 WARMUP, LEARNING_STARTS = 600, 500
 FLOOR_BATCHES = (16, 64, 256)
@@ -49,12 +55,15 @@ def _our_agent(algo: str, env: str, seed: int, dtype_policy: str, **overrides: A
     )  # fmt: skip
 
 
-def ours(algo: str, env: str, steps: int, variant: str, seed: int = 0, threads: int = 1) -> dict[str, Any]:
+def ours(
+    algo: str, env: str, steps: int, variant: str, seed: int = 0, threads: int = 1,
+    overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:  # fmt: skip
     common.pin_threads("tf", threads)
     import tensorflow as tf
 
     dtype_policy, _, xla = variant.partition("-")
-    agent = _our_agent(algo, env, seed, dtype_policy)
+    agent = _our_agent(algo, env, seed, dtype_policy, **(overrides or {}))
     if xla:
         update = agent._update
         agent._update = tf.function(
@@ -121,7 +130,9 @@ def main() -> None:
     parser.add_argument("--floor", action="store_true", help="also time our update alone at 3 batch sizes")
     parser.add_argument("--seed", type=int, default=0, help="the agents' seed (both sides)")
     parser.add_argument("--sb3-preset-net", action="store_true", help="also SB3 with our preset's net_arch")
+    parser.add_argument("--set", action="append", default=[], help="KEY=VALUE for ours' preset (repeatable)")
     args = parser.parse_args()
+    overrides = tune.parse_pairs(args.set, "--set", False)
     common.stop_children_with_me()
     sides = [("ours", v) for v in args.variants.split(",")] + ([] if args.no_sb3 else [("sb3", "")])
     if args.sb3_preset_net:
@@ -133,7 +144,7 @@ def main() -> None:
             for side, variant in sides:
                 task = dict(task=side, algo=algo, env=args.env, steps=args.steps, seed=args.seed, threads=1)
                 if side == "ours":
-                    task["variant"] = variant
+                    task.update(variant=variant, overrides=overrides)
                 elif variant:
                     task["preset_net"] = True
                 result = common.run_worker(common.BENCH / "offpolicy_speed.py", task, timeout=3600)
@@ -159,7 +170,9 @@ def main() -> None:
         rows.append(row)
     headers = ["algo", "side", "steps/s (median)", "runs", "seconds vs SB3"]
     headers += ["steps per CPU s (median)", "runs", "CPU seconds vs SB3"]
-    print(f"\n{args.env}, {args.steps} timed steps per run, 1 thread, load average {os.getloadavg()[0]:.1f}")
+    changed = f", ours with {json.dumps(overrides)}" if overrides else ""
+    load = os.getloadavg()[0]
+    print(f"\n{args.env}, {args.steps} timed steps per run, 1 thread{changed}, load average {load:.1f}")
     print(common.md_table(headers, rows))
     if args.floor:
         print_floor(args.algos.split(","), args.env, args.seed, results)

@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -97,3 +99,21 @@ def test_tuning_refuses_an_sb3_bar_rl_zoo3_has_no_entry_for(tmp_path):
     )  # fmt: skip
     assert "dqn" in line and "Pendulum-v1" in line and "CartPole-v1" in line
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_the_speed_benchmark_hands_set_values_to_our_agent():
+    """--set reaches the agent of each variant: a valid change gives its row, a bad one its error."""
+    base = ["bench/offpolicy_speed.py", "--algos", "td3", "--steps", "20", "--repeats", "1"]
+    base += ["--variants", "float32", "--no-sb3"]
+    done = run(*base, "--set", "batch_size=32", "--set", "hidden=[16,16]")
+    assert done.returncode == 0, done.stderr
+    assert 'ours with {"batch_size": 32, "hidden": [16, 16]}' in done.stdout
+    assert "| td3 | ours (float32) |" in done.stdout
+    refused = run(*base, "--set", "batch_size=0")
+    assert "batch_size" in refused.stdout + refused.stderr
+    assert "| td3 | ours (float32) |" not in refused.stdout
+
+
+def test_a_malformed_set_value_exits_2_with_one_line():
+    assert "--set" in refusal("bench/offpolicy_speed.py", "--set", "batch_size")
