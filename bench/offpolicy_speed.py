@@ -133,6 +133,10 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], help="KEY=VALUE for ours' preset (repeatable)")
     args = parser.parse_args()
     overrides = tune.parse_pairs(args.set, "--set", False)
+    fixed = sorted({"dtype_policy", "learning_starts", "buffer_size"} & set(overrides))
+    if fixed:
+        names = ", ".join(fixed)
+        common.fail(f"--set cannot change {names} (the benchmark fixes those; dtypes: --variants)")
     common.stop_children_with_me()
     sides = [("ours", v) for v in args.variants.split(",")] + ([] if args.no_sb3 else [("sb3", "")])
     if args.sb3_preset_net:

@@ -117,3 +117,4 @@ def test_the_speed_benchmark_hands_set_values_to_our_agent():
 
 def test_a_malformed_set_value_exits_2_with_one_line():
     assert "--set" in refusal("bench/offpolicy_speed.py", "--set", "batch_size")
+    assert "dtype_policy" in refusal("bench/offpolicy_speed.py", "--set", "dtype_policy=float32")
