@@ -41,6 +41,8 @@ import common
 import tune
 
 WARMUP, LEARNING_STARTS = 600, 500
+REPLAY = {"learning_starts": LEARNING_STARTS, "buffer_size": 100_000}
+"""The benchmark's replay settings for our agents (so `--set` may not change them)."""
 FLOOR_BATCHES = (16, 64, 256)
 """--floor's batch sizes; the last is rl-zoo3's (and the presets') batch, where the arithmetic is reported."""
 
@@ -49,10 +51,7 @@ def _our_agent(algo: str, env: str, seed: int, dtype_policy: str, **overrides: A
     """The preset for `env` with the benchmark's replay settings (learning starts after 500 steps)."""
     from agents import make_agent
 
-    return make_agent(
-        algo, env, seed=seed, learning_starts=LEARNING_STARTS, buffer_size=100_000,
-        dtype_policy=dtype_policy, **overrides,
-    )  # fmt: skip
+    return make_agent(algo, env, seed=seed, dtype_policy=dtype_policy, **REPLAY, **overrides)
 
 
 def ours(
@@ -133,7 +132,7 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], help="KEY=VALUE for ours' preset (repeatable)")
     args = parser.parse_args()
     overrides = tune.parse_pairs(args.set, "--set", False)
-    fixed = sorted({"dtype_policy", "learning_starts", "buffer_size"} & set(overrides))
+    fixed = sorted({"dtype_policy", *REPLAY} & set(overrides))
     if fixed:
         names = ", ".join(fixed)
         common.fail(f"--set cannot change {names} (the benchmark fixes those; dtypes: --variants)")
