@@ -46,7 +46,9 @@ def env_id(env: gym.Env) -> str | None:
 
 
 def check_count(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+    """A positive whole number; a float with no fraction (`learn(1e5)`, as SB3 users write) counts as one."""
+    whole = isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer()
+    if isinstance(value, bool) or not (isinstance(value, (int, np.integer)) or whole) or value <= 0:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
 
@@ -97,6 +99,8 @@ class Agent:
         self.check_spaces(self.observation_space, self.action_space)
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
             raise TypeError(f"seed must be an integer or None, got {seed!r}")
+        if seed is not None and seed < 0:  # numpy's SeedSequence would refuse it without naming the seed
+            raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
         self.seed = None if seed is None else int(seed)
         self.num_timesteps = 0
         self.episode_returns: list[float] = []
@@ -179,9 +183,13 @@ class Agent:
         """
         end = self.num_timesteps + check_count("total_timesteps", total_timesteps)
         while self.num_timesteps < end:
-            for episode_return, length in self._step():
+            finished = self._step()
+            # Every episode a step finished is recorded before the callback may stop training: with
+            # several envs, episodes that end together would otherwise be lost to the history.
+            for episode_return, length in finished:
                 self.episode_returns.append(float(episode_return))
                 self.episode_lengths.append(int(length))
+            for _ in finished:
                 if callback is not None and callback(self) is False:
                     return self
         return self
@@ -198,6 +206,8 @@ class Agent:
         if isinstance(space, gym.spaces.Discrete):
             if arr.ndim > 1 or not np.issubdtype(arr.dtype, np.integer):
                 raise ValueError(f"observation {obs!r} is not an index of {space}")
+            if arr.size and (arr.min() < space.start or arr.max() >= space.start + space.n):
+                raise ValueError(f"observation {obs!r} is outside {space}")
             return arr.reshape(-1).astype(np.int64), arr.ndim == 0
         shape = space.shape
         if arr.shape == shape:
@@ -278,7 +288,36 @@ def read_config(folder: Path) -> dict[str, Any]:
             f"{folder} was saved in format {config['format']} by keras-actor-critic "
             f"{config.get('version', '?')}; this version ({__version__}) reads format {saving.SAVE_FORMAT}"
         )
+    _check_config_fields(folder, config)
     return config
+
+
+def _check_config_fields(folder: Path, config: dict[str, Any]) -> None:
+    """Every field `load` uses has its type, so a damaged config.json fails here, naming the field."""
+
+    def bad(name: str, wanted: str) -> ValueError:
+        return ValueError(f"{folder}/config.json: {name} is not {wanted}, got {config.get(name)!r}")
+
+    steps = config["num_timesteps"]
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise bad("num_timesteps", "a non-negative integer")
+    seed = config.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise bad("seed", "a non-negative integer or null")
+    if not isinstance(config["hyperparameters"], dict):
+        raise bad("hyperparameters", "an object")
+    if not isinstance(config.get("env_kwargs", {}), dict):
+        raise bad("env_kwargs", "an object")
+    if not isinstance(config.get("env_id"), (str, type(None))):
+        raise bad("env_id", "a string or null")
+    for name in ("observation_space", "action_space"):
+        if not saving.space_json_ok(config[name]):
+            raise bad(name, "a saved Box or Discrete space")
+    for name in ("rng", "predict_rng"):
+        try:
+            np.random.default_rng().bit_generator.state = config.get(name)
+        except (TypeError, ValueError, KeyError):
+            raise bad(name, "the state of a numpy PCG64 generator") from None
 
 
 def _json_kwargs(env: gym.Env) -> dict[str, Any]:
@@ -286,4 +325,9 @@ def _json_kwargs(env: gym.Env) -> dict[str, Any]:
     spec = getattr(env, "spec", None)
     kwargs = dict(spec.kwargs) if spec is not None else {}
     kwargs.pop("render_mode", None)
+    # make(id, max_episode_steps=N) keeps N in the spec, not in its kwargs: without it a load would train
+    # and evaluate on the registered time limit instead.
+    registered = gym.registry.get(spec.id) if spec is not None else None
+    if registered is not None and spec.max_episode_steps != registered.max_episode_steps:
+        kwargs["max_episode_steps"] = spec.max_episode_steps
     return {k: v for k, v in kwargs.items() if isinstance(v, (int, float, str, bool, list, type(None)))}

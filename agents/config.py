@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from typing import Any, Literal
+
+import numpy as np
 
 
 def _hints(cls: type) -> dict[str, Any]:
@@ -14,6 +17,8 @@ def _hints(cls: type) -> dict[str, Any]:
 
 def _coerce(owner: str, name: str, kind: Any, value: Any) -> Any:
     """Return `value` as the declared type, or raise naming the field; no silent truncation."""
+    if isinstance(value, np.generic):  # np.int64(64), np.float32(0.9): the Python number they hold
+        value = value.item()
     origin = typing.get_origin(kind)
     if origin is Literal:
         if value not in typing.get_args(kind):
@@ -44,6 +49,8 @@ def _coerce(owner: str, name: str, kind: Any, value: Any) -> Any:
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise TypeError(f"{owner}: {name} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"{owner}: {name} must be a finite number, got {value!r}")
         return float(value)
     if kind is str:
         if not isinstance(value, str):

@@ -74,6 +74,8 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
     back to, so a kill between the two renames still leaves a loadable save.
     """
     path = Path(path)
+    if path.is_symlink():  # save into the folder it names; exchanging the link itself would strand it
+        path = path.resolve()
     if path.exists() and not path.is_dir():
         raise ValueError(f"cannot save to {path}: it exists and is not a directory")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -205,6 +207,17 @@ def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space) -> None
         raise ValueError(
             f"the save's {what} space {_describe(saved)} does not fit the env's {_describe(current)}"
         )
+
+
+def space_json_ok(desc: Any) -> bool:
+    """Whether `desc` is what `space_to_json` writes for a Discrete or Box space (or a bare other type)."""
+    if not isinstance(desc, dict) or not isinstance(desc.get("type"), str):
+        return False
+    if desc["type"] == "Discrete":
+        return all(isinstance(desc.get(k), int) for k in ("n", "start"))
+    if desc["type"] == "Box":
+        return isinstance(desc.get("shape"), list) and all(isinstance(d, int) for d in desc["shape"])
+    return True
 
 
 def _describe(desc: dict[str, Any]) -> str:

@@ -101,6 +101,15 @@ def write_run(out: Path, run: dict[str, Any]) -> None:
     os.replace(tmp, out / "run.json")
 
 
+def check_new_out(out: Path) -> None:
+    """A new run or sweep needs a new or empty folder. A file there is named as one: "not empty" and
+    "--resume" would send the user after a folder that is not there."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} is a file, not a folder: choose a new folder for --out")
+    if out.is_dir() and any(out.iterdir()):
+        raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
+
+
 def threshold_of(env: gym.Env) -> float | None:
     spec = getattr(env, "spec", None)
     return None if spec is None or spec.reward_threshold is None else float(spec.reward_threshold)
@@ -120,8 +129,7 @@ def start_run(
     positive_count("--eval-episodes", spec.eval_episodes)
     positive_count("--episodes", spec.episodes)
     out = Path(out) if out is not None else default_out(spec.env, spec.agent, spec.seed)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
+    check_new_out(out)
     env = make_env(spec.env, spec.env_kwargs)
     timesteps = spec.timesteps or preset_timesteps(entry, env) or DEFAULT_TIMESTEPS
     learner = cls(env, seed=spec.seed, **{**entry["hyperparameters"], **spec.hyperparameters})

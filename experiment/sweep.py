@@ -2,9 +2,10 @@
 flatter (experiment/stats.py: IQM with a bootstrap 95% CI beside mean and median).
 
 A sweep folder holds sweep.json (the plan, written first), a run folder per run (OUT/seed_<s>/ or
-OUT/<key>=<value>/seed_<s>/, each with result.json written last, atomically, once the run is over),
-summary.json and learning_curves.png. `resume_sweep(OUT)` keeps every run whose result.json is there and
-redoes the rest from scratch, so a sweep killed half-way ends with the summary an undisturbed one writes.
+OUT/<key>=<value>/seed_<s>/, each with result.json written last, atomically, once the run is over, then
+given the attempts the run took by the driver), summary.json and learning_curves.png. `resume_sweep(OUT)`
+keeps every run whose result.json is there and redoes the rest from scratch, so a sweep killed half-way
+ends with the summary an undisturbed one writes.
 """
 
 from __future__ import annotations
@@ -19,9 +20,9 @@ from typing import Any
 from agents import saving
 from experiment import figures
 from experiment.backends import run_many
-from experiment.inputs import UsageError, check_env_id, positive_count, split_sets, typed
+from experiment.inputs import check_env_id, positive_count, split_sets, typed
 from experiment.jobs import Job, clear_unfinished, read_result, write_result
-from experiment.runs import RunSpec, default_out, run_job
+from experiment.runs import RunSpec, check_new_out, default_out, run_job
 from experiment.stats import aggregate
 
 # ---- what to run ----------------------------------------------------------------------------------------
@@ -70,21 +71,44 @@ def point_name(point: dict[str, str]) -> str:
     return ",".join(f"{k}={v}" for k, v in point.items())
 
 
-def plan_runs(plan: dict[str, Any]) -> list[dict[str, Any]]:
-    """Every run of a sweep plan: its seed, grid point, folder (relative to OUT) and RunSpec as JSON.
+def used_values(point: dict[str, str], spec: RunSpec) -> dict[str, Any]:
+    """A grid point as its runs use it, parsed as `--set` parses it (0.1, not "0.1"), so summary.json can
+    be read without guessing types. desc_file stays the map's path: the rows read from it say less."""
+    used: dict[str, Any] = {}
+    for key, text in point.items():
+        if key == "desc_file":
+            used[key] = text
+        else:
+            used[key] = spec.env_kwargs[key[4:]] if key.startswith("env.") else spec.hyperparameters[key]
+    return used
+
+
+def plan_points(plan: dict[str, Any]) -> list[tuple[str, dict[str, Any], RunSpec]]:
+    """Every grid point of a sweep plan: its name (the text typed, which names its folder), its values as
+    its runs use them, and its RunSpec (seed aside).
 
     Bad values are refused here, before any run starts, not in one worker after the others have run.
     """
-    runs = []
+    points = []
     for point in parse_grid(plan["grid"]):
         hyper, env_kwargs = split_sets([*plan["sets"], *(f"{k}={v}" for k, v in point.items())])
         spec = RunSpec(plan["agent"], plan["env"], env_kwargs, typed(plan["agent"], hyper), **plan["options"])
+        points.append((point_name(point), used_values(point, spec), spec))
+    return points
+
+
+def plan_runs(plan: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every run of a sweep plan: its seed, grid point and its name, folder (relative to OUT), RunSpec as
+    JSON."""
+    runs = []
+    for name, point, spec in plan_points(plan):
         for seed in plan["seeds"]:
-            folder = Path(point_name(point)) / f"seed_{seed}" if point else Path(f"seed_{seed}")
+            folder = Path(name) / f"seed_{seed}" if name else Path(f"seed_{seed}")
             runs.append(
                 {
                     "seed": seed,
                     "point": point,
+                    "name": name,
                     "folder": str(folder),
                     "spec": {**dataclasses.asdict(spec), "seed": seed},
                 }
@@ -120,8 +144,7 @@ def run_sweep(
     }
     plan_runs(plan)
     out = Path(out) if out is not None else default_out(env, agent, "sweep")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
+    check_new_out(out)
     out.mkdir(parents=True, exist_ok=True)
     saving.write_json(out / "sweep.json", plan)
     return resume_sweep(out, verbose=verbose, **backend)
@@ -150,8 +173,9 @@ def resume_sweep(
     for i, run in enumerate(runs):
         run["out"] = str(out / run["folder"])
         finished = read_result(run["out"])
-        if finished is not None:
-            run.update(ok=True, attempts=0, **finished)  # 0: kept from an earlier session of the sweep
+        if finished is not None:  # kept, with the attempts it took (record() wrote them into result.json)
+            run.update(ok=True, **finished)
+            run.setdefault("attempts", 1)  # its driver died before record(), or an older sweep: the last one
             continue
         clear_unfinished(run["out"])  # a partial run is redone from scratch
         todo.append(i)
@@ -161,7 +185,10 @@ def resume_sweep(
     def record(k: int, result: dict[str, Any]) -> None:
         run = runs[todo[k]]
         run.update({k: v for k, v in result.items() if k != "out"})
-        what = f"seed {run['seed']}" + (f" {point_name(run['point'])}" if run["point"] else "")
+        kept = read_result(run["out"]) if result["ok"] else None
+        if kept is not None:  # a --resume then counts the attempts this run took, as this summary does
+            write_result(run["out"], {**kept, "attempts": result["attempts"]})
+        what = f"seed {run['seed']}" + (f" {run['name']}" if run["name"] else "")
         said = f"mean return {result['mean_return']:.2f}" if result["ok"] else f"FAILED: {result['error']}"
         done = sum("ok" in r for r in runs)
         print(f"[{done}/{len(runs)}] {what}: {said}", file=sys.stderr)
@@ -171,13 +198,13 @@ def resume_sweep(
         for i in todo
     ]
     run_many(jobs, backend=backend, workers=workers, retries=retries, ray_address=ray_address, on_done=record)
-    points = parse_grid(plan["grid"])
+    points = [(name, point) for name, point, _ in plan_points(plan)]
     summary = {**summarise(runs, points), "out": str(out), "backend": backend}
     summary["failed"] = sum(not r["ok"] for r in runs)
     saving.write_json(out / "summary.json", summary)
     groups = {
-        point_name(p): [out / r["folder"] / "metrics.csv" for r in runs if r["ok"] and r["point"] == p]
-        for p in points
+        name: [out / r["folder"] / "metrics.csv" for r in runs if r["ok"] and r["name"] == name]
+        for name, _ in points
     }
     title = f"{plan['agent']} on {plan['env']}, {len(plan['seeds'])} seeds"
     figures.sweep_curves(groups, out / "learning_curves.png", title=title)
@@ -198,8 +225,9 @@ def sweep_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
 # ---- the summary of a sweep -----------------------------------------------------------------------------
 
 
-def summarise(runs: list[dict[str, Any]], points: list[dict[str, str]]) -> dict[str, Any]:
-    """Per-run rows and, per grid point, the aggregate of the final evaluation means of its good runs."""
+def summarise(runs: list[dict[str, Any]], points: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
+    """Per-run rows and, per grid point (name, values), the aggregate of the final evaluation means of its
+    good runs. Runs are matched by name, the text typed: "1" and "1.0" are two points, though 1 == 1.0."""
     rows = []
     for r in runs:
         row = {
@@ -212,13 +240,11 @@ def summarise(runs: list[dict[str, Any]], points: list[dict[str, str]]) -> dict[
         keys = ("mean_return", "std_return", "num_timesteps", "train_seconds") if r["ok"] else ("error",)
         rows.append({**row, **{k: r[k] for k in keys}})
     per_point = []
-    for point in points:
-        means = [r["mean_return"] for r in rows if r["ok"] and r.get("point", {}) == point]
-        per_point.append(
-            {"point": point, "name": point_name(point), "aggregate": aggregate(means) if means else None}
-        )
+    for name, point in points:
+        means = [r["mean_return"] for r in runs if r["ok"] and r["name"] == name]
+        per_point.append({"point": point, "name": name, "aggregate": aggregate(means) if means else None})
     summary: dict[str, Any] = {"seeds": rows}
-    if points == [{}]:
+    if [name for name, _ in points] == [""]:
         summary["aggregate"] = per_point[0]["aggregate"]
     else:
         summary["aggregate"] = {p["name"]: p["aggregate"] for p in per_point}

@@ -35,3 +35,20 @@ def test_the_presets_auto_dtype_policy_builds_this_machines_choice():
     for model in (agent.actor, *agent.critics):
         assert {layer.name: layer.dtype_policy.name for layer in model.layers}["hidden_1"] == chosen
     assert agent._acting.in_numpy == (chosen == "float32")  # float32 acts in numpy, bfloat16 in Keras
+
+
+def test_a_bfloat16_actor_acts_exactly_as_keras_predict_of_its_saved_file(tmp_path):
+    """In bfloat16 a traced call (ours, and Keras's own `predict`) fuses ops an eager `model(x)` rounds
+    between, so the file's `predict` is the exact reference and an eager call agrees to bfloat16 rounding."""
+    import keras
+    import numpy as np
+
+    agent = make_agent("td3", "Pendulum-v1", seed=3, learning_starts=50, dtype_policy="mixed_bfloat16")
+    agent.learn(120)
+    agent.save(tmp_path / "td3")
+    model = keras.saving.load_model(tmp_path / "td3" / "actor.keras", safe_mode=True)
+    obs = np.random.default_rng(0).uniform(-1, 1, (64, 3)).astype(np.float32)
+    actions = agent.predict(obs)
+    np.testing.assert_array_equal(actions, model.predict(obs, verbose=0))
+    np.testing.assert_allclose(actions, np.asarray(model(obs)), atol=0.02 * 4.0)  # 2% of the action range
+    assert np.all(np.abs(actions) <= 2.0)

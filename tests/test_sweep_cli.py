@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -81,12 +82,50 @@ def test_a_failing_run_is_reported_and_the_others_finish(tmp_path) -> None:
     assert proc.returncode == 1, proc.stderr
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     failed = [r for r in result["seeds"] if not r["ok"]]
-    assert [(r["seed"], r["point"]) for r in failed] == [(0, {"env.slip": "1.5"}), (1, {"env.slip": "1.5"})]
+    assert [(r["seed"], r["point"]) for r in failed] == [(0, {"env.slip": 1.5}), (1, {"env.slip": 1.5})]
     assert all("slip must be a probability" in r["error"] for r in failed)
     assert "FAILED" in proc.stderr and "seed 0 env.slip=1.5" in proc.stderr
     assert result["aggregate"]["env.slip=0.1"]["n"] == 2
     assert result["aggregate"]["env.slip=1.5"] is None
     assert (out / "env.slip=0.1" / "seed_1" / "metrics.csv").is_file()
+
+
+@pytest.fixture(scope="module")
+def grid_sweep(tmp_path_factory) -> Path:
+    """Two seeds times two learning rates, undisturbed."""
+    out = tmp_path_factory.mktemp("grid") / "calm"
+    grid = ["--seeds", "0-1", "--grid", "learning_rate=0.1,0.5"]
+    proc = train(*MAZE_RUN, *grid, "--workers", "2", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_a_resumed_sweep_writes_the_summary_an_undisturbed_one_writes(grid_sweep: Path, tmp_path) -> None:
+    """The runs kept keep the attempts they took; only the redone run's wall time may differ."""
+    out = tmp_path / "resumed"
+    shutil.copytree(grid_sweep, out)
+    redone = out / "learning_rate=0.5" / "seed_1"
+    (redone / "result.json").unlink()  # as a sweep killed before this run finished leaves it
+    proc = train("--resume", str(out), "--workers", "1", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert f"3 of 4 runs already finished in {out}" in proc.stderr
+    calm = json.loads((grid_sweep / "summary.json").read_text().replace(str(grid_sweep), str(out)))
+    resumed = json.loads((out / "summary.json").read_text())
+    assert [r["attempts"] for r in calm["seeds"]] == [1, 1, 1, 1]
+    for summary in (calm, resumed):
+        (row,) = [r for r in summary["seeds"] if r["out"] == str(redone)]
+        assert row.pop("train_seconds") > 0
+    assert resumed == calm
+
+
+def test_grid_points_hold_the_values_the_runs_used(grid_sweep: Path) -> None:
+    summary = json.loads((grid_sweep / "summary.json").read_text())
+    assert [p["point"] for p in summary["points"]] == [{"learning_rate": 0.1}, {"learning_rate": 0.5}]
+    assert [p["name"] for p in summary["points"]] == ["learning_rate=0.1", "learning_rate=0.5"]
+    for row in summary["seeds"]:
+        used = json.loads((Path(row["out"]) / "run.json").read_text())["hyperparameters"]
+        assert row["point"] == {"learning_rate": used["learning_rate"]}
+        assert isinstance(row["point"]["learning_rate"], float)
 
 
 @pytest.mark.parametrize(
@@ -116,3 +155,15 @@ def test_bad_sweeps_exit_2_with_one_line(tmp_path, args: list[str], prelude: str
 def test_bad_seeds_exit_2() -> None:
     proc = train(*MAZE_RUN, "--seeds", "3-1")
     assert proc.returncode == 2 and "--seeds" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_out_naming_a_file_says_so_and_exits_2(tmp_path) -> None:
+    """Not "already exists and is not empty, or --resume it": a file is no folder to resume."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine\n")
+    for args in ([], ["--seeds", "0-1"]):  # a single run, then a sweep
+        proc = train(*MAZE_RUN, *args, "--out", str(notes))
+        assert proc.returncode == 2, (proc.stdout, proc.stderr)
+        said = f"train.py: error: --out {notes} is a file, not a folder: choose a new folder for --out"
+        assert proc.stderr.splitlines() == [said]
+    assert notes.read_text() == "mine\n"

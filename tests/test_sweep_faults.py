@@ -82,11 +82,10 @@ def test_a_sweep_killed_half_way_is_finished_by_resume(undisturbed: dict, tmp_pa
     resumed = start("--resume", str(out), "--workers", "2", "--json", "--no-progress")
     summary, said = finish(resumed)
     assert results(summary) == results(undisturbed)
-    assert [r["attempts"] for r in summary["seeds"]] == [0, 1, 1, 1]  # seed 0 kept; the partial seed 1 redone
+    assert [r["attempts"] for r in summary["seeds"]] == [1, 1, 1, 1]  # seed 0 kept with its one attempt
     assert f"1 of 4 runs already finished in {out}" in said
 
 
 def test_resume_of_a_finished_sweep_runs_nothing_and_says_the_same(undisturbed: dict) -> None:
     again, _ = finish(start("--resume", undisturbed["out"], "--json", "--no-progress"))
-    assert results(again) == results(undisturbed)
-    assert all(r["attempts"] == 0 for r in again["seeds"])
+    assert again == undisturbed  # every run kept, attempts and seconds included

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from experiment.stats import aggregate, bootstrap_ci, iqm
-from experiment.sweep import parse_grid, parse_seeds, point_name
+from experiment.sweep import parse_grid, parse_seeds, plan_runs, point_name
 
 
 def test_parse_seeds() -> None:
@@ -31,6 +31,32 @@ def test_parse_grid_is_the_product() -> None:
     for bad in (["lr"], ["=1"], ["lr="], ["lr=1", "lr=2"]):
         with pytest.raises(ValueError, match="--grid"):
             parse_grid(bad)
+
+
+def test_grid_points_are_the_values_the_runs_use() -> None:
+    """Parsed as --set parses them: the agent's Config types a hyperparameter, JSON an env argument."""
+    grid = ["learning_rate=0.1,0.50", "epsilon_decay_steps=1000", "env.slip=0,0.2"]
+    plan = {
+        "agent": "q-learning",
+        "env": "RobotMaze-v0",
+        "seeds": [0],
+        "grid": grid,
+        "sets": [],
+        "options": {},
+    }
+    runs = plan_runs(plan)
+    assert [r["point"] for r in runs] == [
+        {"learning_rate": 0.1, "epsilon_decay_steps": 1000, "env.slip": 0},
+        {"learning_rate": 0.1, "epsilon_decay_steps": 1000, "env.slip": 0.2},
+        {"learning_rate": 0.5, "epsilon_decay_steps": 1000, "env.slip": 0},
+        {"learning_rate": 0.5, "epsilon_decay_steps": 1000, "env.slip": 0.2},
+    ]
+    assert all(type(r["point"]["epsilon_decay_steps"]) is int for r in runs)
+    for r in runs:
+        used = r["spec"]["hyperparameters"]
+        assert r["point"]["learning_rate"] == used["learning_rate"]
+        assert r["point"]["env.slip"] == r["spec"]["env_kwargs"]["slip"]
+    assert runs[3]["folder"] == "learning_rate=0.50,epsilon_decay_steps=1000,env.slip=0.2/seed_0"
 
 
 def test_iqm_by_hand() -> None:

@@ -22,7 +22,7 @@ import tensorflow as tf
 
 from agents import saving
 from agents.base import Agent, check_space
-from agents.deep import networks
+from agents.deep import model_files, networks
 from agents.deep.actor_critic_config import ActorCriticConfig
 from agents.deep.fast_forward import FastForward
 from agents.deep.normalization import ReturnNormalizer, RunningMoments, normalize_observations
@@ -144,9 +144,10 @@ class ActorCritic(Agent):
 
     def _check_outputs(self) -> None:
         n_out = int(self.action_space.n) if self.discrete_actions else int(self.action_space.shape[0])
-        for model, shape in ((self.actor, (n_out,)), (self.critic, (1,))):
-            if len(model.outputs) != 1 or tuple(model.outputs[0].shape[1:]) != shape:
-                raise ValueError(f"the {model.name} must give one output of shape (batch, {shape[0]})")
+        for what, model, shape in (("actor", self.actor, (n_out,)), ("critic", self.critic, (1,))):
+            networks.check_model(model, what, 1)
+            if tuple(model.outputs[0].shape[1:]) != shape:
+                raise ValueError(f"the {what} must give one output of shape (batch, {shape[0]})")
 
     # ---- training -------------------------------------------------------------------------------------
     def _update_step(self, obs, next_obs, actions, rewards, terminated, done) -> dict[str, Any]:
@@ -300,12 +301,12 @@ class ActorCritic(Agent):
 
     # ---- saving ---------------------------------------------------------------------------------------
     def _save(self, folder: Path) -> None:
-        self.actor.save(folder / "actor.keras")
-        self.critic.save(folder / "critic.keras")
+        model_files.save_model(self.actor, folder / "actor.keras")
+        model_files.save_model(self.critic, folder / "critic.keras")
         np.savez(
             folder / "optimizers.npz",
-            **networks.optimizer_arrays("actor", self.actor_optimizer),
-            **networks.optimizer_arrays("critic", self.critic_optimizer),
+            **model_files.optimizer_arrays("actor", self.actor_optimizer),
+            **model_files.optimizer_arrays("critic", self.critic_optimizer),
         )
         state = self.obs_moments.arrays()
         if self.reward_normalizer is not None:
@@ -323,8 +324,8 @@ class ActorCritic(Agent):
         if "obs_mean" not in state:
             raise ValueError(f"{folder}/state.npz lacks the observation statistics")
         return {
-            "actor": networks.load_model(folder / "actor.keras"),
-            "critic": networks.load_model(folder / "critic.keras"),
+            "actor": model_files.load_model(folder / "actor.keras"),
+            "critic": model_files.load_model(folder / "critic.keras"),
             "optimizers": saving.load_npz(folder / "optimizers.npz"),
             "state": state,
         }
@@ -342,7 +343,7 @@ class ActorCritic(Agent):
         self.actor, self.critic = state["actor"], state["critic"]
         self._compile()
         arrays = state["optimizers"]
-        networks.set_optimizer_arrays("actor", self.actor_optimizer, self.actor_variables, arrays)
-        networks.set_optimizer_arrays(
+        model_files.set_optimizer_arrays("actor", self.actor_optimizer, self.actor_variables, arrays)
+        model_files.set_optimizer_arrays(
             "critic", self.critic_optimizer, self.critic.trainable_variables, arrays
         )

@@ -144,6 +144,9 @@ class DDPG(OffPolicyAgent):
 
     def _check_networks(self) -> None:
         n = self.action_space.shape[0]
+        networks.check_model(self.actor, "actor", 1)
+        for critic in self.critics:
+            networks.check_model(critic, f"critic {critic.name!r}", 2)
         shape = tuple(self.actor.outputs[0].shape)
         if len(self.actor.outputs) != 1 or shape[1:] != (n,):
             raise ValueError(f"the actor outputs shape {shape}, expected (None, {n})")

@@ -20,7 +20,7 @@ import tensorflow as tf
 from agents import config as cfg
 from agents import saving
 from agents.base import check_space, linear_schedule
-from agents.deep import networks
+from agents.deep import model_files, networks
 from agents.deep.off_policy import OffPolicyAgent
 from agents.replay import Batch
 
@@ -153,6 +153,7 @@ class DQN(OffPolicyAgent):
         return keras.Model(inputs, q_values, name="q_network")
 
     def _check_networks(self) -> None:
+        networks.check_model(self.q_network, "Q-network", 1)
         shape = tuple(self.q_network.outputs[0].shape)
         if len(self.q_network.outputs) != 1 or shape[1:] != (self.n_actions,):
             raise ValueError(f"the Q-network outputs shape {shape}, expected (None, {self.n_actions})")
@@ -249,7 +250,7 @@ class DQN(OffPolicyAgent):
         target = saving.load_npz(folder / "target.npz", ("stale",))
         optimizer = saving.load_npz(folder / "optimizer.npz")
         return {
-            "online": {"q_network": networks.load_model(folder / "q_network.keras")},
+            "online": {"q_network": model_files.load_model(folder / "q_network.keras")},
             "targets": {k.replace("w/", "q_network/"): v for k, v in target.items() if k != "stale"},
             "optimizers": {k.replace("adam/", "optimizer/"): v for k, v in optimizer.items()},
             "replay": saving.load_npz(folder / "replay.npz"),

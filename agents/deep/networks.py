@@ -1,4 +1,4 @@
-"""What the deep agents' networks share: observation inputs, one MLP builder, Keras files and optimiser state.
+"""What the deep agents' networks share: observation inputs, one MLP builder, optimiser steps.
 
 Every model here is made of built-in Keras layers only, so a saved `.keras` file loads with
 `keras.saving.load_model(file)` (safe mode on) without this project.
@@ -142,6 +142,30 @@ def mlp(
     return x
 
 
+def check_model(model: Any, what: str, n_inputs: int) -> None:
+    """A keras.Model with `n_inputs` inputs and one output, so the agent can trace it and check its shapes.
+
+    A keras.Sequential made without a keras.Input has no inputs until it is first called: refused here with
+    the fix named, rather than an AttributeError from deep inside the agent.
+    """
+    if not isinstance(model, keras.Model):
+        raise TypeError(f"the {what} must be a keras.Model, got {type(model).__name__}")
+    try:
+        inputs, outputs = model.inputs, model.outputs
+    except (AttributeError, ValueError):
+        inputs = outputs = None
+    if not inputs or not outputs:
+        raise ValueError(
+            f"the {what} has no defined inputs: start a keras.Sequential with keras.Input(shape=...)"
+        )
+    if len(inputs) != n_inputs or len(outputs) != 1:
+        expected = "[observations, actions]" if n_inputs == 2 else "the observations"
+        raise ValueError(
+            f"the {what} takes {len(inputs)} inputs and gives {len(outputs)} outputs; "
+            f"expected {expected} in and one output"
+        )
+
+
 def with_last_features(model: keras.Model) -> keras.Model:
     """The same layers as `model`, giving [the features its last layer maps to its output, its output].
 
@@ -155,38 +179,7 @@ def with_last_features(model: keras.Model) -> keras.Model:
     return keras.Model(inputs, [last.input, model.outputs[0]], name=f"{model.name}_with_features")
 
 
-# ---- files and state ----------------------------------------------------------------------------------
-
-
-def load_model(path: Path) -> keras.Model:
-    """A `.keras` file loaded with safe mode on: a Lambda layer or other stored code is refused, never run."""
-    if not path.is_file():
-        raise ValueError(f"{path} is missing")
-    try:
-        return keras.saving.load_model(path, compile=False, safe_mode=True)
-    except Exception as e:  # Keras raises many types for bad files; name the file, keep the reason
-        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ValueError(f"{path} cannot be loaded as a Keras model: {reason[:300]}") from None
-
-
-def optimizer_arrays(prefix: str, optimizer: keras.optimizers.Optimizer) -> dict[str, np.ndarray]:
-    """An optimiser's state (iteration count, slots) as named arrays for an .npz file."""
-    return {f"{prefix}/{i}": v.numpy() for i, v in enumerate(optimizer.variables)}
-
-
-def set_optimizer_arrays(
-    prefix: str, optimizer: keras.optimizers.Optimizer, variables: list[Any], arrays: dict[str, np.ndarray]
-) -> None:
-    """Build the optimiser for `variables`, then restore its state, checking every shape first."""
-    if not optimizer.built:
-        optimizer.build(variables)
-    slots = optimizer.variables
-    saved = [arrays.get(f"{prefix}/{i}") for i in range(len(slots))]
-    for i, (slot, value) in enumerate(zip(slots, saved, strict=True)):
-        if value is None or tuple(value.shape) != tuple(slot.shape):
-            raise ValueError(f"optimizer state {prefix}/{i} is missing or has the wrong shape")
-    for slot, value in zip(slots, saved, strict=True):
-        slot.assign(value)
+# ---- optimisers and weights ----------------------------------------------------------------------------
 
 
 TORCH_ADAM_EPSILON = 1e-8
@@ -259,20 +252,6 @@ def apply_gradients(optimizer: keras.optimizers.Optimizer, grads: list[Any], var
             grad=tf.cast(grad, variable.dtype),
         )
     optimizer.iterations.assign_add(1)
-
-
-def weight_arrays(prefix: str, model: keras.Model) -> dict[str, np.ndarray]:
-    """A model's weights as named arrays (target networks, whose architecture is their online twin's)."""
-    return {f"{prefix}/{i}": w.numpy() for i, w in enumerate(model.weights)}
-
-
-def set_weight_arrays(prefix: str, model: keras.Model, arrays: dict[str, np.ndarray], source: str) -> None:
-    """Restore what `weight_arrays` wrote, refusing arrays that do not fit the model."""
-    values = [arrays.get(f"{prefix}/{i}") for i in range(len(model.weights))]
-    if any(v is None or v.shape != tuple(w.shape) for v, w in zip(values, model.weights, strict=True)):
-        raise ValueError(f"{source} does not fit the network {model.name!r}")
-    for v, w in zip(values, model.weights, strict=True):
-        w.assign(v)
 
 
 def copy_weights(source: keras.Model, target: keras.Model) -> None:

@@ -24,7 +24,7 @@ import tensorflow as tf
 
 from agents import saving
 from agents.base import Agent
-from agents.deep import networks
+from agents.deep import model_files, networks
 from agents.deep.fast_forward import FastForward
 from agents.replay import Batch, ReplayBuffer
 
@@ -71,14 +71,14 @@ class OffPolicyAgent(Agent):
             if targets is None:
                 networks.copy_weights(model, target)
             else:
-                networks.set_weight_arrays(name, target, targets, "targets.npz")
+                model_files.set_weight_arrays(name, target, targets, "targets.npz")
             self.target_networks[name] = target
         self.optimizers = self._make_optimizers()
         for name, (optimizer, variables) in self.optimizers.items():
             if optimizer_arrays is None:
                 optimizer.build(variables)
             else:
-                networks.set_optimizer_arrays(name, optimizer, variables, optimizer_arrays)
+                model_files.set_optimizer_arrays(name, optimizer, variables, optimizer_arrays)
         self._compile()
         self._acting = FastForward(getattr(self, self.acting_network), self.observation_space)
 
@@ -168,14 +168,14 @@ class OffPolicyAgent(Agent):
     # ---- saving ---------------------------------------------------------------------------------------
     def _save(self, folder: Path) -> None:
         for name in self.networks:
-            getattr(self, name).save(folder / f"{name}.keras")
+            model_files.save_model(getattr(self, name), folder / f"{name}.keras")
         targets: dict[str, np.ndarray] = {}
         for name, model in self.target_networks.items():
-            targets.update(networks.weight_arrays(name, model))
+            targets.update(model_files.weight_arrays(name, model))
         np.savez(folder / "targets.npz", **targets)
         optimizers: dict[str, np.ndarray] = {}
         for name, (optimizer, _) in self.optimizers.items():
-            optimizers.update(networks.optimizer_arrays(name, optimizer))
+            optimizers.update(model_files.optimizer_arrays(name, optimizer))
         np.savez(folder / "optimizers.npz", **optimizers)
         np.savez(folder / "replay.npz", **self.replay_buffer.state())
         np.savez(folder / "state.npz", **self._extra_state())
@@ -190,7 +190,7 @@ class OffPolicyAgent(Agent):
     @classmethod
     def _read_state(cls, folder: Path) -> dict[str, Any]:
         return {
-            "online": {name: networks.load_model(folder / f"{name}.keras") for name in cls.networks},
+            "online": {name: model_files.load_model(folder / f"{name}.keras") for name in cls.networks},
             "targets": saving.load_npz(folder / "targets.npz"),
             "optimizers": saving.load_npz(folder / "optimizers.npz"),
             "replay": saving.load_npz(folder / "replay.npz"),

@@ -37,8 +37,17 @@ def make_vector_env(env: gym.Env, n_envs: int) -> gym.vector.VectorEnv:
     and keyword arguments, a RobotMaze map say, carry over), else deep copies of the env itself."""
     mode = {"autoreset_mode": AutoresetMode.SAME_STEP}
     spec = getattr(env, "spec", None)
-    if spec is None or spec.entry_point is None:
-        copies = [copy.deepcopy(env) for _ in range(n_envs)]
+    # A wrapper that is not RecordConstructorArgs is recorded with no kwargs: gym.make cannot remake it.
+    remakeable = spec is not None and spec.entry_point is not None
+    if not remakeable or any(w.kwargs is None for w in spec.additional_wrappers):
+        try:
+            copies = [copy.deepcopy(env) for _ in range(n_envs)]
+        except Exception as error:  # whatever the env's state refuses, say what to do
+            raise ValueError(
+                f"{n_envs} copies of {env} are needed and it can be neither remade from its spec nor "
+                f"deep-copied ({type(error).__name__}: {error}); pass an env id, or wrappers that "
+                "inherit gymnasium.utils.RecordConstructorArgs"
+            ) from error
         return gym.vector.SyncVectorEnv([lambda e=e: e for e in copies], **mode)
     spec = dataclasses.replace(spec, kwargs={k: v for k, v in spec.kwargs.items() if k != "render_mode"})
     return gym.make_vec(spec, n_envs, vectorization_mode="sync", vector_kwargs=mode)

@@ -1,0 +1,84 @@
+"""A network's files: `.keras` models (safe mode on load) and the named arrays of weights and optimiser state.
+
+Saving refuses a model Keras could not load back; loading names the file and the reason. Every array is
+checked against the network it is restored into before anything is assigned, so a bad save changes nothing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import keras
+import numpy as np
+
+
+def save_model(model: keras.Model, path: Path) -> None:
+    """`model.save(path)`, refused first if a class in it is neither Keras's own nor registered.
+
+    Keras would write such a model without complaint, and the save could then never be loaded, even in
+    the same process; refused here, inside the atomic save, the previous save stays as it was.
+    """
+    unregistered = sorted({type(layer).__name__ for layer in _layers(model) if not _loadable(type(layer))})
+    if unregistered:
+        raise ValueError(
+            f"cannot save {model.name!r}: {unregistered[0]} is not registered with Keras, so the file could "
+            "not be loaded; decorate it with @keras.saving.register_keras_serializable()"
+        )
+    model.save(path)
+
+
+def _layers(layer: Any) -> list[Any]:
+    """`layer` and every layer nested in it."""
+    return [layer, *(inner for child in getattr(layer, "layers", []) for inner in _layers(child))]
+
+
+def _loadable(cls: type) -> bool:
+    if cls.__module__.split(".")[0] == "keras":
+        return True
+    return keras.saving.get_registered_object(keras.saving.get_registered_name(cls)) is cls
+
+
+def load_model(path: Path) -> keras.Model:
+    """A `.keras` file loaded with safe mode on: a Lambda layer or other stored code is refused, never run."""
+    if not path.is_file():
+        raise ValueError(f"{path} is missing")
+    try:
+        return keras.saving.load_model(path, compile=False, safe_mode=True)
+    except Exception as e:  # Keras raises many types for bad files; name the file, keep the reason
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{path} cannot be loaded as a Keras model: {reason[:300]}") from None
+
+
+def optimizer_arrays(prefix: str, optimizer: keras.optimizers.Optimizer) -> dict[str, np.ndarray]:
+    """An optimiser's state (iteration count, slots) as named arrays for an .npz file."""
+    return {f"{prefix}/{i}": v.numpy() for i, v in enumerate(optimizer.variables)}
+
+
+def set_optimizer_arrays(
+    prefix: str, optimizer: keras.optimizers.Optimizer, variables: list[Any], arrays: dict[str, np.ndarray]
+) -> None:
+    """Build the optimiser for `variables`, then restore its state, checking every shape first."""
+    if not optimizer.built:
+        optimizer.build(variables)
+    slots = optimizer.variables
+    saved = [arrays.get(f"{prefix}/{i}") for i in range(len(slots))]
+    for i, (slot, value) in enumerate(zip(slots, saved, strict=True)):
+        if value is None or tuple(value.shape) != tuple(slot.shape):
+            raise ValueError(f"optimizer state {prefix}/{i} is missing or has the wrong shape")
+    for slot, value in zip(slots, saved, strict=True):
+        slot.assign(value)
+
+
+def weight_arrays(prefix: str, model: keras.Model) -> dict[str, np.ndarray]:
+    """A model's weights as named arrays (target networks, whose architecture is their online twin's)."""
+    return {f"{prefix}/{i}": w.numpy() for i, w in enumerate(model.weights)}
+
+
+def set_weight_arrays(prefix: str, model: keras.Model, arrays: dict[str, np.ndarray], source: str) -> None:
+    """Restore what `weight_arrays` wrote, refusing arrays that do not fit the model."""
+    values = [arrays.get(f"{prefix}/{i}") for i in range(len(model.weights))]
+    if any(v is None or v.shape != tuple(w.shape) for v, w in zip(values, model.weights, strict=True)):
+        raise ValueError(f"{source} does not fit the network {model.name!r}")
+    for v, w in zip(values, model.weights, strict=True):
+        w.assign(v)

@@ -1,0 +1,172 @@
+"""The edges a new user runs into: each case here was found by trying the library as one (2026-12-24).
+
+Episodes a stopping callback would have dropped, an env whose wrapper gymnasium cannot remake, a time limit
+a save forgot, a damaged config.json, a model Keras could not load back, a save through a symlink, numbers
+from numpy, observations outside the space, and models that do not fit the agent.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import keras
+import numpy as np
+import pytest
+
+import envs  # noqa: F401 - registers RobotMaze-v0
+from agents import DDPG, DQN, ActorCritic, QLearning, load_agent
+
+MAZE = "RobotMaze-v0"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_a_callback_that_stops_keeps_every_episode_its_step_finished() -> None:
+    """Eight envs end their episodes together; stopping at the first must not lose the other seven."""
+
+    def agent() -> ActorCritic:
+        env = gym.make(MAZE, max_episode_steps=5)
+        return ActorCritic(env, seed=0, n_envs=8, n_steps=5)
+
+    whole = agent().learn(400)
+    split = agent()
+    split.learn(400, callback=lambda a: False)
+    assert len(split.episode_returns) >= 8
+    split.learn(400 - split.num_timesteps)
+    assert split.episode_returns == whole.episode_returns
+    assert split.episode_lengths == whole.episode_lengths
+
+
+class HalfReward(gym.RewardWrapper):
+    """A user's wrapper that does not record its constructor arguments, so gymnasium cannot remake it."""
+
+    def reward(self, reward: float) -> float:
+        return 0.5 * reward
+
+
+def test_an_env_whose_wrapper_gymnasium_cannot_remake_is_copied_with_its_wrapper() -> None:
+    agent = ActorCritic(HalfReward(gym.make("CartPole-v1")), seed=0, n_envs=2, n_steps=5)
+    agent.learn(300)
+    assert agent.episode_lengths
+    np.testing.assert_allclose(agent.episode_returns, 0.5 * np.asarray(agent.episode_lengths))
+
+
+def test_a_save_keeps_the_time_limit_given_to_make(tmp_path) -> None:
+    agent = QLearning(gym.make(MAZE, max_episode_steps=20, slip=0.2), seed=0).learn(500)
+    agent.save(tmp_path / "q")
+    loaded = load_agent(tmp_path / "q")
+    assert loaded.env.spec.max_episode_steps == 20
+    assert loaded.env.spec.kwargs["slip"] == 0.2
+    loaded.learn(2000)
+    assert max(loaded.episode_lengths) == 20
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("rng", None),
+        ("rng", {"bit_generator": "PCG64", "state": 5}),
+        ("num_timesteps", "abc"),
+        ("seed", "x"),
+        ("observation_space", {"type": "Box"}),
+    ],
+)
+def test_a_damaged_config_json_is_refused_naming_the_field(tmp_path, field, value) -> None:
+    QLearning(MAZE, seed=0).learn(100).save(tmp_path / "q")
+    path = tmp_path / "q" / "config.json"
+    config = json.loads(path.read_text())
+    if value is None:
+        del config[field]
+    else:
+        config[field] = value
+    path.write_text(json.dumps(config))
+    with pytest.raises(ValueError, match=f"config.json: {field} is not"):
+        load_agent(tmp_path / "q")
+
+
+def test_the_cli_answers_a_damaged_save_with_one_line_and_exit_2(tmp_path) -> None:
+    QLearning(MAZE, seed=0).learn(100).save(tmp_path / "q")
+    path = tmp_path / "q" / "config.json"
+    config = json.loads(path.read_text())
+    del config["rng"]
+    path.write_text(json.dumps(config))
+    cmd = [sys.executable, str(ROOT / "train.py"), "--no-progress", "--evaluate", str(tmp_path / "q")]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 2
+    lines = [line for line in done.stderr.splitlines() if "rng" in line]
+    assert len(lines) == 1 and "Traceback" not in done.stderr
+
+
+class Unregistered(keras.layers.Layer):
+    def call(self, x):
+        return x * 1.0
+
+
+class UnregisteredDQN(DQN):
+    def build_q_network(self) -> keras.Model:
+        inputs = keras.Input((4,))
+        x = Unregistered()(keras.layers.Dense(8, activation="relu")(inputs))
+        return keras.Model(inputs, keras.layers.Dense(2)(x))
+
+
+def test_a_model_keras_could_not_load_back_is_refused_and_the_previous_save_kept(tmp_path) -> None:
+    path = tmp_path / "dqn"
+    DQN("CartPole-v1", seed=0, learning_starts=50).learn(100).save(path)
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+    agent = UnregisteredDQN("CartPole-v1", seed=1, learning_starts=50).learn(100)
+    with pytest.raises(ValueError, match="Unregistered is not registered with Keras"):
+        agent.save(path)
+    assert {p.name: p.read_bytes() for p in path.iterdir()} == before
+    assert [p.name for p in tmp_path.iterdir()] == ["dqn"]
+
+
+def test_saving_through_a_symlink_writes_into_the_folder_it_names(tmp_path) -> None:
+    agent = QLearning(MAZE, seed=0).learn(100)
+    agent.save(tmp_path / "real")
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    agent.learn(100).save(tmp_path / "link")
+    assert (tmp_path / "link").is_symlink()
+    assert load_agent(tmp_path / "real").num_timesteps == 200
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
+
+
+def test_numbers_from_numpy_are_taken_and_infinite_or_fractional_ones_refused() -> None:
+    agent = DQN("CartPole-v1", seed=np.int64(0), batch_size=np.int64(16), gamma=np.float64(0.9))
+    assert agent.config.batch_size == 16 and type(agent.config.batch_size) is int
+    assert agent.learn(1e2).num_timesteps == 100  # learn(1e5), as SB3's users write it
+    with pytest.raises(ValueError, match="learning_rate must be a finite number"):
+        DQN("CartPole-v1", learning_rate=float("inf"))
+    with pytest.raises(ValueError, match="total_timesteps must be a positive integer"):
+        agent.learn(1.5)
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        QLearning(MAZE, seed=-1)
+
+
+def test_an_observation_outside_a_discrete_space_is_refused() -> None:
+    agent = QLearning(MAZE, seed=0)
+    n = agent.observation_space.n
+    assert agent.predict(n - 1) in range(4)
+    for outside in (-1, n, [0, n]):
+        with pytest.raises(ValueError, match="is outside Discrete"):
+            agent.predict(outside)
+
+
+class InputlessActorCritic(ActorCritic):
+    def build_actor(self) -> keras.Model:
+        return keras.Sequential([keras.layers.Dense(16, activation="tanh"), keras.layers.Dense(2)])
+
+
+def test_a_sequential_model_without_an_input_is_refused_naming_the_fix() -> None:
+    with pytest.raises(ValueError, match=r"the actor has no defined inputs: .*keras\.Input"):
+        InputlessActorCritic("CartPole-v1", seed=0)
+
+
+def test_a_ddpg_save_whose_actor_file_is_a_critic_is_refused(tmp_path) -> None:
+    DDPG("Pendulum-v1", seed=0, learning_starts=20, buffer_size=100).learn(30).save(tmp_path / "d")
+    shutil.copy(tmp_path / "d" / "critic.keras", tmp_path / "d" / "actor.keras")
+    with pytest.raises(ValueError, match="the actor takes 2 inputs"):
+        load_agent(tmp_path / "d")
