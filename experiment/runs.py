@@ -106,6 +106,9 @@ def check_new_out(out: Path) -> None:
     "--resume" would send the user after a folder that is not there."""
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file, not a folder: choose a new folder for --out")
+    blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise UsageError(f"--out {out} is inside {blocking}, which is a file: choose a new folder for --out")
     if out.is_dir() and any(out.iterdir()):
         raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
 
@@ -176,6 +179,7 @@ def resume_run(
         spec.stop_when_solved = threshold_of(learner.env) is not None
         run = {**dataclasses.asdict(spec), "train_seconds": 0.0, "best_mean_return": None, "best_step": None}
         home = Path(out) if out is not None else default_out(spec.env, spec.agent, spec.seed)
+        check_new_out(home)
     else:
         if out is not None and Path(out).resolve() != home.resolve():
             raise UsageError(f"--out cannot move the run in {home}: resume appends to its own run folder")

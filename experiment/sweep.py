@@ -59,6 +59,9 @@ def parse_grid(items: Sequence[str]) -> list[dict[str, str]]:
             raise ValueError(f"--grid {item!r}: use KEY=V1,V2,...")
         if key.strip() in dict(axes):
             raise ValueError(f"--grid names {key.strip()!r} twice")
+        repeated = next((v for i, v in enumerate(options) if v in options[:i]), None)
+        if repeated is not None:  # two points would share one folder per seed
+            raise ValueError(f"--grid {key.strip()} lists {repeated} twice")
         axes.append((key.strip(), options))
     return [
         dict(zip([k for k, _ in axes], combo, strict=True))

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agents import QLearning
+
 pytestmark = pytest.mark.slow  # train.py in subprocesses
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -167,3 +169,22 @@ def test_out_naming_a_file_says_so_and_exits_2(tmp_path) -> None:
         said = f"train.py: error: --out {notes} is a file, not a folder: choose a new folder for --out"
         assert proc.stderr.splitlines() == [said]
     assert notes.read_text() == "mine\n"
+
+
+def test_out_inside_a_file_or_a_resumed_bare_save_into_a_full_folder_exits_2(tmp_path) -> None:
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine\n")
+    proc = train(*MAZE_RUN, "--out", str(notes / "sub"))
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    said = f"--out {notes / 'sub'} is inside {notes}, which is a file: choose a new folder for --out"
+    assert proc.stderr.splitlines() == [f"train.py: error: {said}"]
+    QLearning("RobotMaze-v0", seed=0).learn(100).save(tmp_path / "bare")
+    full = tmp_path / "full"
+    full.mkdir()
+    (full / "mine.txt").write_text("mine\n")
+    proc = train("--resume", str(tmp_path / "bare"), "--timesteps", "100", "--out", str(full))
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert proc.stderr.splitlines() == [
+        f"train.py: error: {full} already exists and is not empty: choose a new --out, or --resume {full}"
+    ]
+    assert sorted(p.name for p in full.iterdir()) == ["mine.txt"]
