@@ -95,6 +95,8 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
 def _backend(args: argparse.Namespace) -> dict[str, Any]:
     if args.retries is not None and args.retries < 0:
         raise UsageError(f"--retries must be >= 0, got {args.retries}")
+    if args.ray_address is not None and args.backend != "ray":
+        raise UsageError("--ray-address goes only with --backend ray")
     given = {
         "backend": args.backend,
         "workers": args.workers,
@@ -104,9 +106,22 @@ def _backend(args: argparse.Namespace) -> dict[str, Any]:
     return {k: v for k, v in given.items() if v is not None}
 
 
+def _sweep_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """The flags only a sweep reads, as refuse() takes them."""
+    return {
+        "--backend": args.backend,
+        "--workers": args.workers,
+        "--retries": args.retries,
+        "--ray-address": args.ray_address,
+    }
+
+
 def evaluate_mode(args: argparse.Namespace, sets: list[str], verbose: bool) -> dict[str, Any]:
     hyperparameters, env_kwargs = split_sets(sets)
     refuse({"--timesteps": args.timesteps, "--agent": args.agent}, "does not apply to --evaluate")
+    training = {f"--{k.replace('_', '-')}": v for k, v in _settings(args).items() if k != "episodes"}
+    planned = {"--seeds": args.seeds, "--grid": args.grid or None, "--out": args.out}
+    refuse({**planned, **_sweep_flags(args), **training}, "does not apply to --evaluate")
     refuse({f"--set {k}": v for k, v in hyperparameters.items()}, "is a hyperparameter: training only")
     return evaluate_save(
         args.evaluate,
@@ -123,11 +138,14 @@ def evaluate_mode(args: argparse.Namespace, sets: list[str], verbose: bool) -> d
 def resume_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbose: bool) -> dict[str, Any]:
     given = {"--agent": args.agent, "--env": args.env, "--seed": args.seed, "--set": sets or None}
     refuse(given, "cannot be used with --resume: the save decides it")
+    planned = {"--seeds": args.seeds, "--grid": args.grid or None}
+    refuse(planned, "cannot be used with --resume: the run's or the sweep's plan decides it")
     if sweep.is_sweep(args.resume):
+        refuse({"--out": args.out}, "cannot be used with --resume of a sweep: it resumes in its own folder")
         refuse({"--timesteps": args.timesteps, **{f"--{k}": v for k, v in _settings(args).items()}},
                "cannot be used with --resume of a sweep: its plan decides it")  # fmt: skip
         return sweep.resume_sweep(args.resume, verbose=verbose, **_backend(args))
-    refuse({"--workers": args.workers, "--ray-address": args.ray_address}, "goes only with a sweep")
+    refuse(_sweep_flags(args), "goes only with a sweep")
     if args.timesteps is None:
         raise UsageError("--resume needs --timesteps N, the number of steps to add")
     return resume_run(
@@ -145,8 +163,7 @@ def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbos
             agent, env, seeds=seeds, grid=args.grid, out=args.out, sets=sets, verbose=verbose,
             timesteps=args.timesteps, **settings, **_backend(args),
         )  # fmt: skip
-    refuse({"--workers": args.workers, "--ray-address": args.ray_address, "--retries": args.retries,
-            "--backend": args.backend}, "goes only with --seeds")  # fmt: skip
+    refuse(_sweep_flags(args), "goes only with --seeds")
     hyperparameters, env_kwargs = split_sets(sets)
     spec = RunSpec(
         agent, env, env_kwargs, typed(agent, hyperparameters), seed=args.seed or 0, timesteps=args.timesteps

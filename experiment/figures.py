@@ -83,12 +83,21 @@ def learning_curve(
     return _save_curves(fig, ax, out, "return", title)
 
 
-def sweep_curves(groups: dict[str, list[Path]], out: str | os.PathLike, *, title: str = "") -> Path:
-    """Mean training curve over seeds with a bootstrap 95% band, one colour per grid point.
+def seed_curves(curves: list[dict[str, np.ndarray]], n_marks: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """Each run's running-mean return (20 episodes) read off at common step marks, to the longest run's end.
 
-    Each run's running-mean return is read off at common step marks, so runs whose episodes end at
-    different steps can be averaged.
+    Runs whose episodes end at different steps can then be averaged. A run that stopped sooner (solved,
+    with stop-when-solved on) keeps its last value from there on: it is the policy the run ended with.
+    Ending at the first run to stop would cut every curve where the quickest seed solved.
     """
+    start, end = min(c["step"][0] for c in curves), max(c["step"][-1] for c in curves)
+    marks = np.linspace(start, end, n_marks)
+    ys = np.array([np.interp(marks, c["step"], running_mean(c["return"], 20)) for c in curves])
+    return marks, ys
+
+
+def sweep_curves(groups: dict[str, list[Path]], out: str | os.PathLike, *, title: str = "") -> Path:
+    """Mean training curve over seeds with a bootstrap 95% band, one colour per grid point (`seed_curves`)."""
     fig = Figure(figsize=(8, 4.5), dpi=100)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
@@ -97,9 +106,7 @@ def sweep_curves(groups: dict[str, list[Path]], out: str | os.PathLike, *, title
         curves = [c for c in curves if len(c["step"]) > 1]
         if not curves:
             continue
-        end = min(c["step"][-1] for c in curves)
-        marks = np.linspace(min(c["step"][0] for c in curves), end, 60)
-        ys = np.array([np.interp(marks, c["step"], running_mean(c["return"], 20)) for c in curves])
+        marks, ys = seed_curves(curves)
         band = np.array([bootstrap_ci(col, np.mean, n_resamples=500) for col in ys.T])
         colour = f"C{i % 10}"
         label = f"{name or 'all seeds'} ({len(curves)} seeds)"

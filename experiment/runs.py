@@ -19,6 +19,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents import config as cfg
 from agents import saving
 from agents.base import read_config
 from agents.evaluation import evaluate
@@ -121,16 +122,32 @@ def threshold_of(env: gym.Env) -> float | None:
 # ---- training -----------------------------------------------------------------------------------------
 
 
+def check_counts(spec: RunSpec) -> None:
+    if spec.timesteps is not None:
+        positive_count("--timesteps", spec.timesteps)
+    positive_count("--eval-episodes", spec.eval_episodes)
+    positive_count("--episodes", spec.episodes)
+
+
+def check_spec(spec: RunSpec) -> None:
+    """What `start_run` would refuse, found without training: a sweep checks every grid point so before any
+    run starts, so a bad value is one line and exit 2 rather than a failed run per seed."""
+    cls = quiet_agent_class(spec.agent)
+    check_counts(spec)
+    env = make_env(spec.env, spec.env_kwargs)
+    env.close()
+    cls.check_spaces(env.observation_space, env.action_space)
+    hyperparameters = {**preset(spec.agent, spec.env)["hyperparameters"], **spec.hyperparameters}
+    cfg.make_config(cls.Config, cls.__name__, hyperparameters)
+
+
 def start_run(
     spec: RunSpec, out: str | os.PathLike | None = None, *, progress: bool = False, verbose: bool = True
 ) -> dict[str, Any]:
     """Train a new run into a new run folder; returns the JSON result (see `report`)."""
     cls = quiet_agent_class(spec.agent)
     entry = preset(spec.agent, spec.env)
-    if spec.timesteps is not None:
-        positive_count("--timesteps", spec.timesteps)
-    positive_count("--eval-episodes", spec.eval_episodes)
-    positive_count("--episodes", spec.episodes)
+    check_counts(spec)
     out = Path(out) if out is not None else default_out(spec.env, spec.agent, spec.seed)
     check_new_out(out)
     env = make_env(spec.env, spec.env_kwargs)

@@ -20,9 +20,9 @@ from typing import Any
 from agents import saving
 from experiment import figures
 from experiment.backends import run_many
-from experiment.inputs import check_env_id, positive_count, split_sets, typed
+from experiment.inputs import BAD_INPUT, check_env_id, positive_count, split_sets, typed
 from experiment.jobs import Job, clear_unfinished, read_result, write_result
-from experiment.runs import RunSpec, check_new_out, default_out, run_job
+from experiment.runs import RunSpec, check_new_out, check_spec, default_out, run_job
 from experiment.stats import aggregate
 
 # ---- what to run ----------------------------------------------------------------------------------------
@@ -46,6 +46,8 @@ def parse_seeds(text: str) -> list[int]:
         raise ValueError(f"--seeds {text!r} names no seed")
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds {text!r} names a seed twice")
+    if min(seeds) < 0:
+        raise ValueError(f"--seeds {text!r}: seeds are non-negative integers")
     return seeds
 
 
@@ -96,6 +98,7 @@ def plan_points(plan: dict[str, Any]) -> list[tuple[str, dict[str, Any], RunSpec
     for point in parse_grid(plan["grid"]):
         hyper, env_kwargs = split_sets([*plan["sets"], *(f"{k}={v}" for k, v in point.items())])
         spec = RunSpec(plan["agent"], plan["env"], env_kwargs, typed(plan["agent"], hyper), **plan["options"])
+        check_spec(spec)
         points.append((point_name(point), used_values(point, spec), spec))
     return points
 
@@ -148,9 +151,17 @@ def run_sweep(
     plan_runs(plan)
     out = Path(out) if out is not None else default_out(env, agent, "sweep")
     check_new_out(out)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     saving.write_json(out / "sweep.json", plan)
-    return resume_sweep(out, verbose=verbose, **backend)
+    try:
+        return resume_sweep(out, verbose=verbose, **backend)
+    except BAD_INPUT:  # refused before any run (--workers, a Ray address or token): leave no half-made OUT
+        if [p.name for p in out.iterdir()] == ["sweep.json"]:
+            (out / "sweep.json").unlink()
+            if created:
+                out.rmdir()
+        raise
 
 
 def is_sweep(folder: str | Path) -> bool:

@@ -12,7 +12,7 @@ from PIL import Image
 
 import envs
 from agents import QLearning, TabularActorCritic
-from experiment.figures import learning_curve, running_mean
+from experiment.figures import learning_curve, running_mean, seed_curves
 from experiment.logs import COLUMNS
 from experiment.maze_figures import _maze_states, policy_map, state_values
 from experiment.playback import episode_gif
@@ -23,6 +23,16 @@ def test_running_mean_matches_the_definition() -> None:
     x = np.random.default_rng(0).normal(size=50)
     expected = [x[max(0, i - 9) : i + 1].mean() for i in range(50)]
     np.testing.assert_allclose(running_mean(x, 10), expected)
+
+
+def test_seed_curves_run_to_the_longest_run_and_hold_a_stopped_runs_last_value() -> None:
+    """A seed that solved at step 400 and stopped must not cut the figure of a seed that ran to 1,000."""
+    quick = {"step": np.arange(100.0, 401.0, 100.0), "return": np.full(4, 500.0)}
+    slow = {"step": np.arange(100.0, 1001.0, 100.0), "return": np.linspace(10.0, 100.0, 10)}
+    marks, ys = seed_curves([quick, slow], n_marks=10)
+    np.testing.assert_allclose(marks, np.arange(100.0, 1001.0, 100.0))
+    np.testing.assert_allclose(ys[0], 500.0)
+    np.testing.assert_allclose(ys[1], running_mean(slow["return"], 20))
 
 
 def test_maze_states_follow_the_greedy_route_and_keep_all_powers_elsewhere() -> None:

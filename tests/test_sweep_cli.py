@@ -188,3 +188,21 @@ def test_out_inside_a_file_or_a_resumed_bare_save_into_a_full_folder_exits_2(tmp
         f"train.py: error: {full} already exists and is not empty: choose a new --out, or --resume {full}"
     ]
     assert sorted(p.name for p in full.iterdir()) == ["mine.txt"]
+
+
+def test_flags_a_mode_would_ignore_are_refused_with_one_line(tmp_path) -> None:
+    """--evaluate, --resume and a single run refuse the flags they would not read, rather than ignore them."""
+    run_dir = tmp_path / "run"
+    assert train(*MAZE_RUN, "--out", str(run_dir)).returncode == 0
+    cases = [
+        (["--evaluate", str(run_dir), "--seeds", "0-2"], "--seeds does not apply to --evaluate"),
+        (["--evaluate", str(run_dir), "--eval-every", "5"], "--eval-every does not apply to --evaluate"),
+        (["--evaluate", str(run_dir), "--workers", "2"], "--workers does not apply to --evaluate"),
+        (["--resume", str(run_dir), "--timesteps", "10", "--grid", "learning_rate=0.1,0.5"], "--grid cannot"),
+        (["--resume", str(run_dir), "--timesteps", "10", "--backend", "local"], "--backend goes only with"),
+        ([*MAZE_RUN, "--seeds", "0", "--ray-address", "127.0.0.1:1"], "--ray-address goes only with"),
+    ]
+    for args, said in cases:
+        proc = train(*args)
+        assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
+        assert len(proc.stderr.splitlines()) == 1 and said in proc.stderr, (args, proc.stderr)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from experiment.stats import aggregate, bootstrap_ci, iqm
-from experiment.sweep import parse_grid, parse_seeds, plan_runs, point_name
+from experiment.sweep import parse_grid, parse_seeds, plan_runs, point_name, run_sweep
 
 
 def test_parse_seeds() -> None:
@@ -102,3 +102,24 @@ def test_bootstrap_interval_of_a_worked_example() -> None:
     # a 20% interval (40th-60th percentiles) lies inside the middle half of the draws, all 0.5
     assert zeros < 800 and ones < 800
     assert bootstrap_ci([0.0, 1.0], confidence=0.2) == (0.5, 0.5)
+
+
+def test_a_sweep_refuses_bad_values_before_any_run_and_leaves_no_out(tmp_path) -> None:
+    """Range checks (the agent's Config, the env, the counts, the spaces) and --workers, before any worker."""
+    with pytest.raises(ValueError, match="seeds are non-negative"):
+        parse_seeds("-3")
+    plan = {"agent": "q-learning", "env": "RobotMaze-v0", "seeds": [0], "grid": [], "options": {}}
+    for sets, message in (
+        (["learning_rate=-1"], "learning_rate must be > 0"),
+        (["env.slip=5"], "slip must be a probability"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            plan_runs({**plan, "sets": sets})
+    with pytest.raises(ValueError, match="--eval-episodes must be a positive integer"):
+        plan_runs({**plan, "sets": [], "options": {"eval_episodes": 0}})
+    with pytest.raises(ValueError, match="needs a one-dimensional Box action space"):
+        plan_runs({**plan, "agent": "td3", "env": "CartPole-v1", "sets": []})
+    out = tmp_path / "sweep"
+    with pytest.raises(ValueError, match="--workers must be a positive integer"):
+        run_sweep("q-learning", "RobotMaze-v0", seeds=[0], grid=[], out=out, workers=0, verbose=False)
+    assert not out.exists()
