@@ -57,13 +57,34 @@ def check_address(address: str, timeout: float = 3.0) -> None:
             f"--ray-address {address!r}: use HOST:PORT, the address `ray start --head` printed"
         )
     try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
-            pass
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout) as conn:
+            speaks_grpc = os.environ.get("RAY_USE_TLS", "0") not in ("0", "") or _answers_http2(conn)
     except OSError as e:
         raise ClusterError(
             f"no Ray cluster answers at {address} ({e.strerror or e}): start one there with "
             f"`ray start --head --port={port}`, or pass the address it printed"
         ) from None
+    if not speaks_grpc:  # ray.init would wait there without a time limit
+        raise ClusterError(
+            f"{address} answers, but not as a Ray cluster's head (its GCS speaks gRPC): pass the address "
+            "`ray start --head` printed"
+        )
+
+
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+"""A client's HTTP/2 connection preface and an empty SETTINGS frame (RFC 9113, 3.4 and 6.5)."""
+
+
+def _answers_http2(conn: socket.socket) -> bool:
+    """Whether the server replies with an HTTP/2 SETTINGS frame, as every gRPC server (Ray's GCS) does."""
+    conn.sendall(HTTP2_PREFACE)
+    reply = b""
+    while len(reply) < 9:
+        chunk = conn.recv(9 - len(reply))
+        if not chunk:
+            return False
+        reply += chunk
+    return reply[3] == 4  # the frame header's type byte: SETTINGS
 
 
 def check_token(address: str) -> None:

@@ -222,3 +222,18 @@ def test_a_run_folder_comes_back_whole_or_not_at_all(tmp_path):
     with pytest.raises(Exception):  # noqa: B017 - tarfile/zlib raise several types for a torn archive
         install(cut, tmp_path / "OUT" / "seed_4")
     assert sorted(p.name for p in (tmp_path / "OUT").iterdir()) == ["seed_3"]  # no half folder, no staging
+
+
+def test_an_address_that_answers_but_is_no_ray_head_is_refused_at_once() -> None:
+    """ray.init would wait there with no time limit; a web server's port is refused by the check itself."""
+    import http.server
+
+    from experiment.ray_backend import ClusterError, check_address
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        with pytest.raises(ClusterError, match="answers, but not as a Ray cluster's head"):
+            check_address(f"127.0.0.1:{server.server_address[1]}")
+    finally:
+        server.shutdown()
