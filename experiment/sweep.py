@@ -251,8 +251,11 @@ def summarise(runs: list[dict[str, Any]], points: list[tuple[str, dict[str, Any]
             "out": r["out"],
             "attempts": r.get("attempts", 0),
         }
-        keys = ("mean_return", "std_return", "num_timesteps", "train_seconds") if r["ok"] else ("error",)
-        rows.append({**row, **{k: r[k] for k in keys}})
+        if r["ok"]:
+            row.update({k: r[k] for k in ("mean_return", "std_return", "num_timesteps", "train_seconds")})
+        else:  # every row has the contract's keys; a failed run has no return, and its steps may be unknown
+            row.update(mean_return=None, num_timesteps=r.get("num_timesteps"), error=r["error"])
+        rows.append(row)
     per_point = []
     for name, point in points:
         means = [r["mean_return"] for r in runs if r["ok"] and r["name"] == name]

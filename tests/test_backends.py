@@ -176,15 +176,27 @@ def test_an_address_where_no_cluster_answers_is_one_clear_line():
     assert isinstance(caught.value, ConnectionError)
 
 
+def _answer_as_grpc(server: socket.socket) -> None:
+    """Greet every connection with an empty HTTP/2 SETTINGS frame, as a gRPC server (Ray's GCS) does."""
+    while True:
+        try:
+            conn, _ = server.accept()
+        except OSError:  # the test closed the socket
+            return
+        with conn:
+            conn.sendall(bytes([0, 0, 0, 4, 0, 0, 0, 0, 0]))
+
+
 def test_a_missing_token_is_one_clear_line_naming_where_ray_looks(tmp_path, monkeypatch):
     pytest.importorskip("ray")
     from experiment.ray_backend import ClusterError
 
     monkeypatch.delenv("RAY_AUTH_TOKEN", raising=False)
     monkeypatch.delenv("RAY_AUTH_MODE", raising=False)
-    with socket.socket() as server:  # something answers, so the token is what is missing
+    with socket.socket() as server:  # something answers as a gRPC server would: the token is what is missing
         server.bind(("127.0.0.1", 0))
         server.listen()
+        threading.Thread(target=_answer_as_grpc, args=(server,), daemon=True).start()
         address = f"127.0.0.1:{server.getsockname()[1]}"
         monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(tmp_path / "no-such-token"))
         with pytest.raises(ClusterError) as caught:

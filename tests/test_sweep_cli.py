@@ -79,17 +79,24 @@ def test_a_sweep_run_equals_the_single_run_with_that_seed(local_sweep, tmp_path)
 
 
 def test_a_failing_run_is_reported_and_the_others_finish(tmp_path) -> None:
+    """A grid point that diverges (DQN at learning rate 1e12: non-finite losses) fails in its runs only; bad
+    values the plan can see are refused before any run (tests/test_sweep_stats.py)."""
     out = tmp_path / "grid"
-    proc = train(*MAZE_RUN, "--seeds", "0,1", "--grid", "env.slip=0.1,1.5", "--out", str(out), "--json")
+    dqn = ["--agent", "dqn", "--env", "CartPole-v1", "--timesteps", "3000", "--episodes", "2"]
+    proc = train(*dqn, "--seeds", "0,1", "--grid", "learning_rate=1e-3,1e12", "--out", str(out), "--json")
     assert proc.returncode == 1, proc.stderr
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     failed = [r for r in result["seeds"] if not r["ok"]]
-    assert [(r["seed"], r["point"]) for r in failed] == [(0, {"env.slip": 1.5}), (1, {"env.slip": 1.5})]
-    assert all("slip must be a probability" in r["error"] for r in failed)
-    assert "FAILED" in proc.stderr and "seed 0 env.slip=1.5" in proc.stderr
-    assert result["aggregate"]["env.slip=0.1"]["n"] == 2
-    assert result["aggregate"]["env.slip=1.5"] is None
-    assert (out / "env.slip=0.1" / "seed_1" / "metrics.csv").is_file()
+    assert [(r["seed"], r["point"]) for r in failed] == [
+        (0, {"learning_rate": 1e12}),
+        (1, {"learning_rate": 1e12}),
+    ]
+    assert all("non-finite" in r["error"] for r in failed)
+    assert all(r["mean_return"] is None and "num_timesteps" in r for r in failed)  # every row has them
+    assert "FAILED" in proc.stderr and "seed 0 learning_rate=1e12" in proc.stderr
+    assert result["aggregate"]["learning_rate=1e-3"]["n"] == 2
+    assert result["aggregate"]["learning_rate=1e12"] is None
+    assert (out / "learning_rate=1e-3" / "seed_1" / "metrics.csv").is_file()
 
 
 @pytest.fixture(scope="module")
