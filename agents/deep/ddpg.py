@@ -144,19 +144,15 @@ class DDPG(OffPolicyAgent):
 
     def _check_networks(self) -> None:
         n = self.action_space.shape[0]
-        networks.check_model(self.actor, "actor", 1)
-        for critic in self.critics:
-            networks.check_model(critic, f"critic {critic.name!r}", 2)
+        networks.check_model(self.actor, "actor", 1)  # the counts of inputs and outputs; then the shapes
         shape = tuple(self.actor.outputs[0].shape)
-        if len(self.actor.outputs) != 1 or shape[1:] != (n,):
+        if shape[1:] != (n,):
             raise ValueError(f"the actor outputs shape {shape}, expected (None, {n})")
         for critic in self.critics:
+            networks.check_model(critic, f"critic {critic.name!r}", 2)
             shape = tuple(critic.outputs[0].shape)
-            if len(critic.inputs) != 2 or len(critic.outputs) != 1 or shape[1:] != (1,):
-                raise ValueError(
-                    f"the critic {critic.name!r} takes {len(critic.inputs)} inputs and outputs shape "
-                    f"{shape}, expected [observations, actions] in and (None, 1) out"
-                )
+            if shape[1:] != (1,):
+                raise ValueError(f"the critic {critic.name!r} outputs shape {shape}, expected (None, 1)")
 
     def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
         critic_variables = [v for critic in self.critics for v in critic.trainable_variables]

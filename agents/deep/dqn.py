@@ -155,7 +155,7 @@ class DQN(OffPolicyAgent):
     def _check_networks(self) -> None:
         networks.check_model(self.q_network, "Q-network", 1)
         shape = tuple(self.q_network.outputs[0].shape)
-        if len(self.q_network.outputs) != 1 or shape[1:] != (self.n_actions,):
+        if shape[1:] != (self.n_actions,):
             raise ValueError(f"the Q-network outputs shape {shape}, expected (None, {self.n_actions})")
 
     def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
