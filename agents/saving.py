@@ -144,8 +144,19 @@ def _save_at(path: Path) -> Path | None:
     return None
 
 
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+def atomic_write(path: str | os.PathLike, data: str | bytes) -> None:
+    """Write a file whole or not at all: a temp sibling, then one rename, so a kill leaves the old file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_json(path: Path, data: dict[str, Any], allow_nan: bool = False) -> None:
+    atomic_write(path, json.dumps(data, indent=2, allow_nan=allow_nan) + "\n")
 
 
 def read_json(path: Path) -> dict[str, Any]:

@@ -7,6 +7,7 @@ global state.
 from __future__ import annotations
 
 import csv
+import io
 import os
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from agents import saving
 from experiment.stats import bootstrap_ci
 
 
@@ -126,5 +128,12 @@ def _save_curves(fig: Figure, ax: Any, out: str | os.PathLike, ylabel: str, titl
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="best", fontsize=8, framealpha=0.9)
     fig.tight_layout()
-    fig.savefig(out)
+    return save_figure(fig, out)
+
+
+def save_figure(fig: Figure, out: str | os.PathLike) -> Path:
+    """The figure's file whole or not at all (a kill mid-write keeps the old one); format from the suffix."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=Path(out).suffix.lstrip(".").lower() or "png")
+    saving.atomic_write(out, buffer.getvalue())
     return Path(out)

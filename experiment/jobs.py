@@ -14,11 +14,12 @@ import os
 import shutil
 import time
 import traceback
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from agents import saving
 
 RESULT_FILE = "result.json"
 TF_THREADS = {"TF_NUM_INTRAOP_THREADS": "1", "TF_NUM_INTEROP_THREADS": "1"}
@@ -81,10 +82,7 @@ def death(how: str, attempts: int) -> dict[str, Any]:
 
 def write_result(folder: str | os.PathLike, result: dict[str, Any]) -> None:
     """The folder's last write: atomic (temp file, then rename), so it exists whole or not at all."""
-    path = Path(folder) / RESULT_FILE
-    tmp = path.with_name(f".{RESULT_FILE}.{uuid.uuid4().hex}.tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, path)
+    saving.write_json(Path(folder) / RESULT_FILE, result, allow_nan=True)
 
 
 def read_result(folder: str | os.PathLike) -> dict[str, Any] | None:

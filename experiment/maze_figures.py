@@ -12,6 +12,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from experiment.figures import save_figure
+
 if TYPE_CHECKING:
     from agents.base import Agent
 
@@ -136,8 +138,7 @@ def policy_map(agent: Agent, env: Any, out: str | os.PathLike, *, title: str = "
     ax.set_ylim(nrow - 0.5, -0.5)
     ax.set_title(title or f"{type(agent).__name__}: greedy action and state value", fontsize=10)
     fig.tight_layout()
-    fig.savefig(out)
-    return Path(out)
+    return save_figure(fig, out)
 
 
 def _undecided(agent: Agent, states: np.ndarray) -> np.ndarray:

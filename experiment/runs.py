@@ -97,9 +97,7 @@ def read_run(save: Path) -> dict[str, Any]:
 
 
 def write_run(out: Path, run: dict[str, Any]) -> None:
-    tmp = out / ".run.json.tmp"
-    tmp.write_text(json.dumps(run, indent=2) + "\n")
-    os.replace(tmp, out / "run.json")
+    saving.write_json(out / "run.json", run, allow_nan=True)
 
 
 def check_new_out(out: Path) -> None:

@@ -2,7 +2,8 @@
 
 Episodes a stopping callback would have dropped, an env whose wrapper gymnasium cannot remake, a time limit
 a save forgot, a damaged config.json, a model Keras could not load back, a save through a symlink, numbers
-from numpy, observations outside the space, and models that do not fit the agent.
+from numpy, observations outside the space, models that do not fit the agent, an actor without tanh,
+and files a kill could leave half written.
 """
 
 from __future__ import annotations
@@ -170,3 +171,51 @@ def test_a_ddpg_save_whose_actor_file_is_a_critic_is_refused(tmp_path) -> None:
     shutil.copy(tmp_path / "d" / "critic.keras", tmp_path / "d" / "actor.keras")
     with pytest.raises(ValueError, match="the actor takes 2 inputs"):
         load_agent(tmp_path / "d")
+
+
+class LinearDDPG(DDPG):
+    """A user's actor without the tanh: its raw output runs far past Pendulum's bounds of +-2."""
+
+    def build_actor(self) -> keras.Model:
+        obs = keras.Input(self.observation_space.shape)
+        steep = keras.layers.Dense(1, kernel_initializer=keras.initializers.Constant(50.0))
+        return keras.Model(obs, steep(obs))
+
+
+def test_predict_keeps_an_unbounded_actor_within_the_action_bounds() -> None:
+    agent = LinearDDPG("Pendulum-v1", seed=0, learning_starts=20, buffer_size=100)
+    obs = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.01, 0.0, 0.0]], np.float32)
+    raw = agent.actor(obs).numpy()
+    assert raw.min() < -2 and raw.max() > 2  # the raw actor does leave the bounds
+    np.testing.assert_allclose(agent.predict(obs), np.clip(raw, -2.0, 2.0), rtol=1e-6)
+    assert agent.predict(obs[0]).shape == (1,)
+
+
+def test_figures_and_json_files_are_replaced_by_a_rename_never_rewritten_in_place(tmp_path) -> None:
+    """A reader holding the old file (or a kill mid-write) sees a whole file: the old inode is never
+    opened for writing, and no temp file stays behind, even when the write itself fails."""
+    from agents import saving
+    from experiment.figures import learning_curve
+
+    metrics = tmp_path / "metrics.csv"
+    metrics.write_text("kind,step,return,mean,std\n" + "".join(f"train,{i},{i},,\n" for i in range(1, 30)))
+    for path, write in [
+        (tmp_path / "curve.png", lambda p: learning_curve(metrics, p)),
+        (tmp_path / "summary.json", lambda p: saving.write_json(p, {"new": 1})),
+    ]:
+        path.write_text("old")
+        keeper = tmp_path / f"keeper-{path.name}"
+        keeper.hardlink_to(path)
+        write(path)
+        assert keeper.read_text() == "old" and path.stat().st_ino != keeper.stat().st_ino
+        assert path.read_bytes() != b"old"
+    with pytest.raises(ValueError, match="Out of range float values"):
+        saving.write_json(tmp_path / "summary.json", {"bad": float("nan")})
+    assert json.loads((tmp_path / "summary.json").read_text()) == {"new": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "curve.png",
+        "keeper-curve.png",
+        "keeper-summary.json",
+        "metrics.csv",
+        "summary.json",
+    ]

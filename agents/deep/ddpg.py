@@ -246,8 +246,9 @@ class DDPG(OffPolicyAgent):
 
     # ---- prediction -----------------------------------------------------------------------------------
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
-        """mu(s): the policy is deterministic, so `deterministic` changes nothing (as in SB3)."""
-        return self.acting_output(obs).astype(np.float32)
+        """mu(s), clipped to the bounds as the env got it in training: a user's `build_actor` need not end
+        in tanh (SB3 clips too). The policy is deterministic, so `deterministic` changes nothing."""
+        return np.clip(self.acting_output(obs), self._low, self._high).astype(np.float32)
 
     # ---- saving ---------------------------------------------------------------------------------------
     def _extra_state(self) -> dict[str, np.ndarray]:
