@@ -109,7 +109,24 @@ def check_new_out(out: Path) -> None:
     if blocking is not None:
         raise UsageError(f"--out {out} is inside {blocking}, which is a file: choose a new folder for --out")
     if out.is_dir() and any(out.iterdir()):
+        if never_saved(out):
+            raise UsageError(f"{out} {NEVER_SAVED}")
         raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
+
+
+NEVER_SAVED = "holds a run stopped before its first save: nothing to resume; delete it, or choose a new --out"
+"""Said both by a new run and by --resume, so neither sends the user to the other."""
+
+
+def never_saved(folder: Path) -> bool:
+    """A run folder (run.json) with no save in it yet: a run killed before its first checkpoint."""
+    if not (folder / "run.json").is_file():
+        return False
+    try:
+        saving.resolve_save(folder)
+    except (OSError, ValueError):
+        return True
+    return False
 
 
 def threshold_of(env: gym.Env) -> float | None:
@@ -181,6 +198,8 @@ def resume_run(
     stop_when_solved, episodes; None keeps the run's) override the run's.
     """
     positive_count("--timesteps", timesteps)
+    if never_saved(Path(folder)):
+        raise UsageError(f"{folder} {NEVER_SAVED}")
     save = saving.resolve_save(folder)
     learner = load_save(save)
     home = run_folder_of(save)
@@ -213,6 +232,7 @@ def train(
     spec = RunSpec.from_json(run)
     eval_env = make_env(spec.env, spec.env_kwargs)
     threshold = threshold_of(eval_env)
+    write_run(out, run)  # before any step: a run killed before its first save still says what it was
     checks = Checks(
         eval_env=eval_env,
         eval_every=spec.eval_every or 0,
