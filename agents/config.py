@@ -69,7 +69,7 @@ def make_config(cls: type, owner: str, values: dict[str, Any]) -> Any:
     config = cls(**checked)
     check = getattr(config, "check", None)
     if check is not None:
-        check()
+        check(owner)  # messages name the agent the user made, not its config class
     return config
 
 

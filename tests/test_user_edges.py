@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401 - registers RobotMaze-v0
-from agents import DDPG, DQN, ActorCritic, QLearning, load_agent
+from agents import AGENTS, DDPG, DQN, ActorCritic, QLearning, agent_class, load_agent
+from agents.registry import is_tabular
 
 MAZE = "RobotMaze-v0"
 ROOT = Path(__file__).resolve().parents[1]
@@ -245,3 +246,13 @@ def test_a_run_killed_before_its_first_save_is_named_so_by_a_new_run_and_by_resu
         done = subprocess.run([sys.executable, str(ROOT / "train.py"), *args], capture_output=True, text=True)
         assert done.returncode == 2 and done.stdout == ""
         assert done.stderr == f"{said}, or choose a new --out\n"
+
+
+@pytest.mark.parametrize("name", sorted(AGENTS))
+def test_a_value_out_of_range_is_named_with_the_agent_the_user_made(name: str) -> None:
+    """ "TD3: tau must be ...", not "TD3Config: ..." (nor, for a subclass, its parent's config)."""
+    env = MAZE if is_tabular(name) else "Pendulum-v1" if name in ("ddpg", "td3") else "CartPole-v1"
+    user_class = type(f"My{agent_class(name).__name__}", (agent_class(name),), {})
+    for cls in (agent_class(name), user_class):
+        with pytest.raises(ValueError, match=rf"^{cls.__name__}: gamma must be in \[0, 1\], got 2\.0$"):
+            cls(env, seed=0, gamma=2)

@@ -69,8 +69,8 @@ class ActorCriticConfig:
     sde_sample_freq: int = -1
     """With use_sde: steps of each env between two draws of the exploration matrices; -1: once per rollout."""
 
-    def check(self) -> None:
-        name = "ActorCriticConfig"
+    def check(self, name: str) -> None:
+        """Raise ValueError naming the agent (`name`) and the first value out of range."""
         cfg.positive(name, actor_learning_rate=self.actor_learning_rate)
         cfg.positive(name, critic_learning_rate=self.critic_learning_rate, reward_scale=self.reward_scale)
         cfg.in_unit_interval(name, gamma=self.gamma, gae_lambda=self.gae_lambda)

@@ -66,8 +66,8 @@ class DDPGConfig:
     multiplies in bfloat16 with float32 weights and optimiser, faster only where the CPU has bfloat16
     instructions; "auto" picks it there and float32 elsewhere (`networks.resolve_dtype_policy`)."""
 
-    def check(self) -> None:
-        name = type(self).__name__
+    def check(self, name: str) -> None:
+        """Raise ValueError naming the agent (`name`) and the first value out of range."""
         cfg.positive(name, learning_rate=self.learning_rate, tau=self.tau)
         cfg.in_unit_interval(name, gamma=self.gamma, tau=self.tau)
         cfg.positive(name, buffer_size=self.buffer_size, batch_size=self.batch_size)

@@ -69,8 +69,8 @@ class DQNConfig:
     """Map each observation feature from the Box's finite bounds to [-1, 1] in the Q-network's first layer
     (`networks.scaled_to_bounds`). Tried for MountainCar and in no preset: bench/tuning_dqn.md."""
 
-    def check(self) -> None:
-        name = "DQNConfig"
+    def check(self, name: str) -> None:
+        """Raise ValueError naming the agent (`name`) and the first value out of range."""
         cfg.positive(name, learning_rate=self.learning_rate, tau=self.tau)
         cfg.in_unit_interval(
             name,

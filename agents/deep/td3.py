@@ -33,9 +33,9 @@ class TD3Config(DDPGConfig):
     target_noise_clip: float = 0.5
     """The smoothing noise is clipped to +- this (relative to half the action range)."""
 
-    def check(self) -> None:
-        super().check()
-        name = type(self).__name__
+    def check(self, name: str) -> None:
+        """Raise ValueError naming the agent (`name`) and the first value out of range."""
+        super().check(name)
         cfg.positive(name, policy_delay=self.policy_delay)
         cfg.non_negative(name, target_policy_noise=self.target_policy_noise)
         cfg.non_negative(name, target_noise_clip=self.target_noise_clip)

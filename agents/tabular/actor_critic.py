@@ -96,8 +96,8 @@ class TabularActorCriticConfig:
     temperature_decay_per_state: float = 0.0
     """The fall lasts at least this x n_states steps: longer in bigger state spaces, as epsilon's does."""
 
-    def check(self) -> None:
-        name = "TabularActorCriticConfig"
+    def check(self, name: str) -> None:
+        """Raise ValueError naming the agent (`name`) and the first value out of range."""
         cfg.positive(name, actor_learning_rate=self.actor_learning_rate)
         cfg.positive(name, critic_learning_rate=self.critic_learning_rate)
         cfg.positive(name, critic_positive_step=self.critic_positive_step)

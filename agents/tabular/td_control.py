@@ -72,27 +72,28 @@ class TDConfig:
     pairs still come first. A rare bad outcome met early (a 5 % mine on 2 of 4 tries) no longer ends a
     pair's tries for good. predict and the targets keep the plain table. 0: off."""
 
-    def check(self) -> None:
-        cfg.positive("TDConfig", learning_rate=self.learning_rate)
+    def check(self, name: str) -> None:
+        """Raise ValueError naming the agent (`name`) and the first value out of range."""
+        cfg.positive(name, learning_rate=self.learning_rate)
         cfg.in_unit_interval(
-            "TDConfig",
+            name,
             gamma=self.gamma,
             epsilon_start=self.epsilon_start,
             epsilon_end=self.epsilon_end,
             learning_rate_decay=self.learning_rate_decay,
         )
         cfg.non_negative(
-            "TDConfig",
+            name,
             epsilon_decay_per_state=self.epsilon_decay_per_state,
             learning_rate_decay_start=self.learning_rate_decay_start,
         )
         if self.epsilon_decay_steps < 0:
-            raise ValueError(f"epsilon_decay_steps must be >= 0, got {self.epsilon_decay_steps}")
-        cfg.non_negative("TDConfig", replay_updates=self.replay_updates)
-        cfg.positive("TDConfig", replay_buffer_size=self.replay_buffer_size)
-        cfg.non_negative("TDConfig", model_optimism=self.model_optimism)
+            raise ValueError(f"{name}: epsilon_decay_steps must be >= 0, got {self.epsilon_decay_steps}")
+        cfg.non_negative(name, replay_updates=self.replay_updates)
+        cfg.positive(name, replay_buffer_size=self.replay_buffer_size)
+        cfg.non_negative(name, model_optimism=self.model_optimism)
         if self.model_optimism and not (self.replay_updates and self.replay_expected):
-            raise ValueError("TDConfig: model_optimism needs replay_updates > 0 and replay_expected")
+            raise ValueError(f"{name}: model_optimism needs replay_updates > 0 and replay_expected")
 
 
 UNSEEN, SEVERAL = -1, -2
