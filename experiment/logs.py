@@ -133,6 +133,7 @@ class TensorBoardLog:
         self._metadata = summary_pb2.SummaryMetadata(
             plugin_data=summary_pb2.SummaryMetadata.PluginData(plugin_name="scalars")
         )
+        _drop_events_past(tf, logdir, agent.num_timesteps)
         self._writer = tf.summary.create_file_writer(str(logdir))
         self._writes: dict[tuple[str, ...], Any] = {}
         self._recent: deque[float] = deque(agent.episode_returns[-window:], maxlen=window)
@@ -173,3 +174,35 @@ class TensorBoardLog:
     def close(self) -> None:
         self._writer.flush()
         self._writer.close()
+
+
+def _drop_events_past(tf: Any, logdir: Path, step: int) -> None:
+    """Resuming from a save at `step`, drop the scalars a killed run wrote after it (as metrics.csv drops
+    its rows), so TensorBoard draws one curve, not the lost stretch and its replay on top of each other.
+
+    Event files are TFRecord files of Event protos: each is read whole up to any torn last record (a kill
+    mid-write), and rewritten beside itself then renamed over, only if it held such steps.
+    """
+    from tensorflow.core.util import event_pb2
+
+    if not logdir.is_dir():
+        return
+    for path in sorted(logdir.glob("events.out.tfevents.*")):
+        records = []
+        try:
+            for record in tf.data.TFRecordDataset(str(path)):
+                records.append(record.numpy())
+        except tf.errors.DataLossError:
+            pass  # a torn last record: the whole ones before it are kept
+        kept = [r for r in records if not _past(event_pb2.Event.FromString(r), step)]
+        if len(kept) == len(records) and path.stat().st_size == sum(len(r) + 16 for r in records):
+            continue  # nothing past `step` and no torn tail (a record costs 16 bytes of framing)
+        tmp = logdir / ".rewriting.tmp"  # no "tfevents" in the name: TensorBoard never reads it
+        with tf.io.TFRecordWriter(str(tmp)) as writer:
+            for record in kept:
+                writer.write(record)
+        os.replace(tmp, path)
+
+
+def _past(event: Any, step: int) -> bool:
+    return event.HasField("summary") and event.step > step

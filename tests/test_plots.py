@@ -109,3 +109,36 @@ def test_episode_gif_needs_rgb_frames(tmp_path: Path) -> None:
     agent = QLearning("RobotMaze-v0", seed=0)
     with pytest.raises(ValueError, match="rgb_array"):
         episode_gif(agent, gym.make("RobotMaze-v0", render_mode="ansi"), tmp_path / "x.gif")
+
+
+def event_steps(logdir: Path, tag: str) -> list[int]:
+    """The steps of `tag` in every event file, read as TensorBoard reads them (TFRecords of Events)."""
+    import tensorflow as tf
+    from tensorflow.core.util import event_pb2
+
+    steps = []
+    for path in sorted(logdir.glob("events.out.tfevents.*")):
+        for record in tf.data.TFRecordDataset(str(path)):
+            event = event_pb2.Event.FromString(record.numpy())
+            steps += [event.step for v in event.summary.value if v.tag == tag]
+    return steps
+
+
+def test_tensorboard_drops_the_steps_a_killed_run_wrote_past_the_save_it_resumes(tmp_path: Path) -> None:
+    agent = QLearning("FrozenLake-v1", seed=0)
+    with Session(tmp_path, agent) as session:
+        agent.learn(100, callback=session)
+        agent.save(tmp_path / "save")
+        agent.learn(400, callback=session)  # then killed: these steps are lost
+    lost = event_steps(tmp_path / "tensorboard", "episode/return")
+    assert max(lost) > 150
+    (events,) = (tmp_path / "tensorboard").iterdir()
+    with events.open("ab") as f:
+        f.write(b"\x40\x00\x00\x00\x00\x00\x00\x00torn")  # a record the kill cut short
+    older = QLearning.load(tmp_path / "save")
+    with Session(tmp_path, older) as session:
+        older.learn(300, callback=session)
+    steps = event_steps(tmp_path / "tensorboard", "episode/return")
+    assert steps == sorted(set(steps)) and 300 < steps[-1] <= older.num_timesteps == 400
+    assert [s for s in steps if s <= 100] == [s for s in lost if s <= 100]
+    assert len(list((tmp_path / "tensorboard").iterdir())) == 2  # the two writers' files, no temp file
