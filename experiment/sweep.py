@@ -72,8 +72,14 @@ def parse_grid(items: Sequence[str]) -> list[dict[str, str]]:
 
 
 def point_name(point: dict[str, str]) -> str:
-    """The folder of a grid point: "lr=0.1,gamma=0.9" (empty for the no-grid case)."""
+    """A grid point as typed: "lr=0.1,gamma=0.9" (empty for the no-grid case)."""
     return ",".join(f"{k}={v}" for k, v in point.items())
+
+
+def point_folder(name: str) -> str:
+    """The one folder of a grid point: a map's path (desc_file=maps/a.map) would nest folders, so its "/"
+    is written %2F, and "%" itself %25 so that no two names share a folder."""
+    return name.replace("%", "%25").replace("/", "%2F")
 
 
 def used_values(point: dict[str, str], spec: RunSpec) -> dict[str, Any]:
@@ -109,7 +115,7 @@ def plan_runs(plan: dict[str, Any]) -> list[dict[str, Any]]:
     runs = []
     for name, point, spec in plan_points(plan):
         for seed in plan["seeds"]:
-            folder = Path(name) / f"seed_{seed}" if name else Path(f"seed_{seed}")
+            folder = Path(point_folder(name)) / f"seed_{seed}" if name else Path(f"seed_{seed}")
             runs.append(
                 {
                     "seed": seed,

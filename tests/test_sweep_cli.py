@@ -213,3 +213,26 @@ def test_flags_a_mode_would_ignore_are_refused_with_one_line(tmp_path) -> None:
         proc = train(*args)
         assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
         assert len(proc.stderr.splitlines()) == 1 and said in proc.stderr, (args, proc.stderr)
+
+
+def test_a_grid_over_map_files_gives_each_map_one_folder_under_out(tmp_path) -> None:
+    """desc_file=a/m.map and desc_file=b/m.map: one folder each, named by the path typed, none nested."""
+    from envs.maps import DEFAULT_MAP
+
+    maps = [tmp_path / "a" / "m.map", tmp_path / "b" / "m.map"]
+    for path, powers in zip(maps, ("P", "."), strict=True):
+        path.parent.mkdir()
+        rows = [row.replace("P", powers) for row in DEFAULT_MAP]
+        path.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "out"
+    grid = ["--grid", f"desc_file={maps[0]},{maps[1]}", "--seeds", "0"]
+    proc = train(*MAZE_RUN, *grid, "--workers", "2", "--out", str(out), "--json")
+    assert proc.returncode == 0, proc.stderr
+    names = [f"desc_file={m}" for m in maps]
+    folders = sorted(p.name for p in out.iterdir() if p.is_dir())
+    assert folders == sorted(n.replace("/", "%2F") for n in names)
+    summary = json.loads((out / "summary.json").read_text())
+    assert [p["name"] for p in summary["points"]] == names
+    for row, name in zip(summary["seeds"], names, strict=True):
+        assert Path(row["out"]) == out / name.replace("/", "%2F") / "seed_0"
+        assert (Path(row["out"]) / "model" / "config.json").is_file()
