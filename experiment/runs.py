@@ -24,7 +24,7 @@ from agents import saving
 from agents.base import read_config
 from agents.evaluation import evaluate
 from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset, preset_timesteps
-from experiment import figures, maze_figures
+from experiment import figures, folder_lock, maze_figures
 from experiment.inputs import UsageError, make_env, positive_count
 from experiment.quiet import quiet_agent_class, quiet_tensorflow
 from experiment.training import Checks, Session, learn_with_checks
@@ -108,7 +108,14 @@ def check_new_out(out: Path) -> None:
     blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
     if blocking is not None:
         raise UsageError(f"--out {out} is inside {blocking}, which is a file: choose a new folder for --out")
-    if out.is_dir() and any(out.iterdir()):
+    folder_lock.refuse_if_held(out)
+    check_empty(out)
+
+
+def check_empty(out: Path) -> None:
+    """Nothing in `out` but its lock: checked again once the lock is held, as another driver may have
+    written there between the first look and the lock."""
+    if out.is_dir() and folder_lock.entries(out):
         if never_saved(out):
             raise UsageError(f"{out} {NEVER_SAVED}")
         raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
@@ -179,8 +186,9 @@ def start_run(
         else spec.stop_when_solved,
     )
     run = {**dataclasses.asdict(settled), "train_seconds": 0.0, "best_mean_return": None, "best_step": None}
-    out.mkdir(parents=True, exist_ok=True)
-    return train(learner, out, run, timesteps, progress=progress, verbose=verbose)
+    with folder_lock.holding(out):
+        check_empty(out)
+        return train(learner, out, run, timesteps, progress=progress, verbose=verbose)
 
 
 def resume_run(
@@ -198,28 +206,38 @@ def resume_run(
     stop_when_solved, episodes; None keeps the run's) override the run's.
     """
     positive_count("--timesteps", timesteps)
+    folder_lock.refuse_if_held(Path(folder))
     if never_saved(Path(folder)):
         raise UsageError(f"{folder} {NEVER_SAVED}")
-    save = saving.resolve_save(folder)
-    learner = load_save(save)
-    home = run_folder_of(save)
-    if home is None:  # a bare save: start a run folder for it
-        config = read_config(save)
-        spec = RunSpec(agent=agent_name(learner), env=config.get("env_id"), seed=learner.seed)
-        spec = dataclasses.replace(
-            spec, env_kwargs=config.get("env_kwargs", {}), eval_every=max(1, timesteps // 10)
-        )
-        spec.checkpoint_every = spec.eval_every
-        spec.stop_when_solved = threshold_of(learner.env) is not None
-        run = {**dataclasses.asdict(spec), "train_seconds": 0.0, "best_mean_return": None, "best_step": None}
-        home = Path(out) if out is not None else default_out(spec.env, spec.agent, spec.seed)
-        check_new_out(home)
-    else:
+    home = run_folder_of(saving.resolve_save(folder))
+    go_on = dict(timesteps=timesteps, settings=settings, progress=progress, verbose=verbose)
+    if home is not None:
         if out is not None and Path(out).resolve() != home.resolve():
             raise UsageError(f"--out cannot move the run in {home}: resume appends to its own run folder")
-        run = read_run(save)
+        with folder_lock.holding(home):
+            save = saving.resolve_save(folder)  # under the lock: the newest save, not one a driver replaced
+            return _go_on(load_save(save), save, home, read_run(save), **go_on)
+    save = saving.resolve_save(folder)  # a bare save: start a run folder for it
+    learner = load_save(save)
+    config = read_config(save)
+    every = max(1, timesteps // 10)
+    spec = RunSpec(agent=agent_name(learner), env=config.get("env_id"), seed=learner.seed)
+    spec = dataclasses.replace(spec, env_kwargs=config.get("env_kwargs", {}), eval_every=every)
+    spec.checkpoint_every = every
+    spec.stop_when_solved = threshold_of(learner.env) is not None
+    run = {**dataclasses.asdict(spec), "train_seconds": 0.0, "best_mean_return": None, "best_step": None}
+    home = Path(out) if out is not None else default_out(spec.env, spec.agent, spec.seed)
+    check_new_out(home)
+    with folder_lock.holding(home):
+        check_empty(home)
+        return _go_on(learner, save, home, run, **go_on)
+
+
+def _go_on(
+    learner: Any, save: Path, home: Path, run: dict[str, Any], *, timesteps: int, settings: dict[str, Any],
+    progress: bool, verbose: bool,
+) -> dict[str, Any]:  # fmt: skip
     run.update({k: v for k, v in settings.items() if v is not None})
-    home.mkdir(parents=True, exist_ok=True)
     if verbose:
         print(f"resuming {save} at step {learner.num_timesteps}")
     return train(learner, home, run, timesteps, progress=progress, verbose=verbose)

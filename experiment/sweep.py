@@ -18,11 +18,11 @@ from pathlib import Path
 from typing import Any
 
 from agents import saving
-from experiment import figures
+from experiment import figures, folder_lock
 from experiment.backends import run_many
 from experiment.inputs import BAD_INPUT, check_env_id, positive_count, split_sets, typed
 from experiment.jobs import Job, clear_unfinished, read_result, write_result
-from experiment.runs import RunSpec, check_new_out, check_spec, default_out, run_job
+from experiment.runs import RunSpec, check_empty, check_new_out, check_spec, default_out, run_job
 from experiment.stats import aggregate
 
 # ---- what to run ----------------------------------------------------------------------------------------
@@ -158,16 +158,18 @@ def run_sweep(
     out = Path(out) if out is not None else default_out(env, agent, "sweep")
     check_new_out(out)
     created = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
-    saving.write_json(out / "sweep.json", plan)
-    try:
-        return resume_sweep(out, verbose=verbose, **backend)
-    except BAD_INPUT:  # refused before any run (--workers, a Ray address or token): leave no half-made OUT
-        if [p.name for p in out.iterdir()] == ["sweep.json"]:
-            (out / "sweep.json").unlink()
-            if created:
-                out.rmdir()
-        raise
+    with folder_lock.holding(out):
+        check_empty(out)
+        saving.write_json(out / "sweep.json", plan)
+        try:
+            return _run_planned(out, verbose=verbose, **backend)
+        except BAD_INPUT:  # refused before any run (--workers, a Ray address, a token): no half-made OUT
+            if [p.name for p in folder_lock.entries(out)] == ["sweep.json"]:
+                (out / "sweep.json").unlink()
+                if created:
+                    (out / folder_lock.LOCK_FILE).unlink()
+                    out.rmdir()
+            raise
 
 
 def is_sweep(folder: str | Path) -> bool:
@@ -184,7 +186,20 @@ def resume_sweep(
     verbose: bool = True,
 ) -> dict[str, Any]:
     """Run every planned run of OUT that has no result.json yet (from scratch), then write the summary."""
-    out = Path(out)
+    with folder_lock.holding(Path(out)):
+        backend_options = dict(backend=backend, workers=workers, retries=retries, ray_address=ray_address)
+        return _run_planned(Path(out), verbose=verbose, **backend_options)
+
+
+def _run_planned(
+    out: Path,
+    *,
+    backend: str = "local",
+    workers: int | None = None,
+    retries: int = 2,
+    ray_address: str | None = None,
+    verbose: bool = True,
+) -> dict[str, Any]:
     plan = saving.read_json(out / "sweep.json")
     runs = plan_runs(plan)
     if workers is not None:

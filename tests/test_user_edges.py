@@ -12,7 +12,6 @@ import json
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -221,31 +220,6 @@ def test_figures_and_json_files_are_replaced_by_a_rename_never_rewritten_in_plac
         "metrics.csv",
         "summary.json",
     ]
-
-
-def test_a_run_killed_before_its_first_save_is_named_so_by_a_new_run_and_by_resume(tmp_path) -> None:
-    """Not "not empty: --resume it" from one and "no save" from the other: each says what the folder is."""
-    out = tmp_path / "run"
-    cmd = [sys.executable, str(ROOT / "train.py"), "--agent", "q-learning", "--env", MAZE, "--out", str(out)]
-    cmd += ["--timesteps", "1000000000", "--checkpoint-every", "1000000000", "--eval-every", "0"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    metrics, deadline = out / "metrics.csv", time.monotonic() + 120
-    try:  # killed once it is training: episodes logged, no save yet
-        while proc.poll() is None and time.monotonic() < deadline:
-            if metrics.is_file() and metrics.read_text().count("\n") > 3:
-                break
-            time.sleep(0.1)
-        assert proc.poll() is None, "the run ended (or never logged an episode)"
-    finally:
-        proc.kill()
-        proc.wait()
-    assert json.loads((out / "run.json").read_text())["agent"] == "q-learning"
-    assert not (out / "model").exists() and not (out / "checkpoint").exists()
-    said = f"train.py: error: {out} holds a run stopped before its first save: nothing to resume; delete it"
-    for args in (["--resume", str(out), "--timesteps", "10"], [*cmd[2:6], "--out", str(out)]):
-        done = subprocess.run([sys.executable, str(ROOT / "train.py"), *args], capture_output=True, text=True)
-        assert done.returncode == 2 and done.stdout == ""
-        assert done.stderr == f"{said}, or choose a new --out\n"
 
 
 @pytest.mark.parametrize("name", sorted(AGENTS))

@@ -1,0 +1,59 @@
+"""One driver per run or sweep folder: a second train.py on the same OUT would redo (or, resuming a sweep,
+delete as unfinished) the runs the first is still writing.
+
+The lock is `fcntl.flock` on OUT/.lock, held while the driver trains. The kernel drops it when the
+process ends however it ends (SIGKILL too), so a killed driver leaves no stale lock to clear by hand.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+from experiment.inputs import UsageError
+
+LOCK_FILE = ".lock"
+
+
+@contextlib.contextmanager
+def holding(folder: Path) -> Iterator[None]:
+    """Hold `folder`'s lock (making the folder if need be), or raise UsageError naming the holder."""
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        _lock(fd, folder)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # closing the descriptor releases the lock
+
+
+def refuse_if_held(folder: Path) -> None:
+    """Say "in use" before any other word about a folder a live driver holds (not "not empty", not "no
+    save yet"): a look only, the driver itself takes the lock with `holding`."""
+    try:
+        fd = os.open(folder / LOCK_FILE, os.O_RDWR)
+    except OSError:
+        return  # no lock file: no driver has held it
+    try:
+        _lock(fd, folder)
+    finally:
+        os.close(fd)
+
+
+def _lock(fd: int, folder: Path) -> None:
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+        said = f"{folder} is in use by another train.py (pid {holder})"
+        raise UsageError(f"{said}: wait for it to end, or choose another --out") from None
+
+
+def entries(folder: Path) -> list[Path]:
+    """What a folder holds besides its lock file."""
+    return [p for p in folder.iterdir() if p.name != LOCK_FILE] if folder.is_dir() else []
