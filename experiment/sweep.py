@@ -187,19 +187,13 @@ def resume_sweep(
 ) -> dict[str, Any]:
     """Run every planned run of OUT that has no result.json yet (from scratch), then write the summary."""
     with folder_lock.holding(Path(out)):
-        backend_options = dict(backend=backend, workers=workers, retries=retries, ray_address=ray_address)
-        return _run_planned(Path(out), verbose=verbose, **backend_options)
+        options = dict(backend=backend, workers=workers, retries=retries, ray_address=ray_address)
+        return _run_planned(Path(out), verbose=verbose, **options)
 
 
-def _run_planned(
-    out: Path,
-    *,
-    backend: str = "local",
-    workers: int | None = None,
-    retries: int = 2,
-    ray_address: str | None = None,
-    verbose: bool = True,
-) -> dict[str, Any]:
+def _run_planned(out: Path, *, verbose: bool = True, **backend_options: Any) -> dict[str, Any]:
+    """resume_sweep's work, with OUT's lock already held (by it, or by run_sweep)."""
+    workers, backend = backend_options.get("workers"), backend_options.get("backend", "local")
     plan = saving.read_json(out / "sweep.json")
     runs = plan_runs(plan)
     if workers is not None:
@@ -232,7 +226,7 @@ def _run_planned(
         Job("experiment.sweep:sweep_job", {"spec": runs[i]["spec"]}, str(out / runs[i]["folder"]))
         for i in todo
     ]
-    run_many(jobs, backend=backend, workers=workers, retries=retries, ray_address=ray_address, on_done=record)
+    run_many(jobs, **backend_options, on_done=record)
     points = [(name, point) for name, point, _ in plan_points(plan)]
     summary = {**summarise(runs, points), "out": str(out), "backend": backend}
     summary["failed"] = sum(not r["ok"] for r in runs)
