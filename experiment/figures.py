@@ -132,8 +132,10 @@ def _save_curves(fig: Figure, ax: Any, out: str | os.PathLike, ylabel: str, titl
 
 
 def save_figure(fig: Figure, out: str | os.PathLike) -> Path:
-    """The figure's file whole or not at all (a kill mid-write keeps the old one); format from the suffix."""
+    """The figure's file whole or not at all (a kill mid-write keeps the old one); format from the suffix,
+    and a name without one gets ".png", as matplotlib's own savefig gives it."""
+    out = Path(out) if Path(out).suffix else Path(f"{out}.png")
     buffer = io.BytesIO()
-    fig.savefig(buffer, format=Path(out).suffix.lstrip(".").lower() or "png")
+    fig.savefig(buffer, format=out.suffix.lstrip(".").lower())
     saving.atomic_write(out, buffer.getvalue())
-    return Path(out)
+    return out

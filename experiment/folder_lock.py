@@ -8,8 +8,10 @@ process ends however it ends (SIGKILL too), so a killed driver leaves no stale l
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,13 +22,16 @@ LOCK_FILE = ".lock"
 
 @contextlib.contextmanager
 def holding(folder: Path) -> Iterator[None]:
-    """Hold `folder`'s lock (making the folder if need be), or raise UsageError naming the holder."""
+    """Hold `folder`'s lock (making the folder if need be), or raise UsageError naming the holder.
+
+    Where the file system has no flock (some network mounts), the run goes on unlocked, as before locks.
+    """
     folder.mkdir(parents=True, exist_ok=True)
     fd = os.open(folder / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
     try:
-        _lock(fd, folder)
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        if _lock(fd, folder, tries=10):
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         yield
     finally:
         os.close(fd)  # closing the descriptor releases the lock
@@ -40,18 +45,28 @@ def refuse_if_held(folder: Path) -> None:
     except OSError:
         return  # no lock file: no driver has held it
     try:
-        _lock(fd, folder)
+        _lock(fd, folder, tries=1)
     finally:
         os.close(fd)
 
 
-def _lock(fd: int, folder: Path) -> None:
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
-        said = f"{folder} is in use by another train.py (pid {holder})"
-        raise UsageError(f"{said}: wait for it to end, or choose another --out") from None
+def _lock(fd: int, folder: Path, tries: int) -> bool:
+    """True once locked, False where flock is not supported; UsageError if another process holds it.
+    A driver tries for a second: another's `refuse_if_held` holds the lock for microseconds only."""
+    for attempt in range(tries):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if attempt + 1 < tries:
+                time.sleep(0.1)
+        except OSError as e:
+            if e.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS):
+                return False
+            raise
+    holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+    said = f"{folder} is in use by a live run or sweep (pid {holder})"
+    raise UsageError(f"{said}: wait for it to end, or choose another --out")
 
 
 def entries(folder: Path) -> list[Path]:

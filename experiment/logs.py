@@ -198,10 +198,13 @@ def _drop_events_past(tf: Any, logdir: Path, step: int) -> None:
         if len(kept) == len(records) and path.stat().st_size == sum(len(r) + 16 for r in records):
             continue  # nothing past `step` and no torn tail (a record costs 16 bytes of framing)
         tmp = logdir / ".rewriting.tmp"  # no "tfevents" in the name: TensorBoard never reads it
-        with tf.io.TFRecordWriter(str(tmp)) as writer:
-            for record in kept:
-                writer.write(record)
-        os.replace(tmp, path)
+        try:
+            with tf.io.TFRecordWriter(str(tmp)) as writer:
+                for record in kept:
+                    writer.write(record)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
 
 
 def _past(event: Any, step: int) -> bool:

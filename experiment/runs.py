@@ -207,6 +207,8 @@ def resume_run(
     """
     positive_count("--timesteps", timesteps)
     folder_lock.refuse_if_held(Path(folder))
+    if Path(folder).name in ("model", "checkpoint", "best"):  # a save inside a run folder a driver may hold
+        folder_lock.refuse_if_held(Path(folder).parent)
     if never_saved(Path(folder)):
         raise UsageError(f"{folder} {NEVER_SAVED}")
     home = run_folder_of(saving.resolve_save(folder))

@@ -11,6 +11,7 @@ ends with the summary an undisturbed one writes.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
 import sys
 from collections.abc import Sequence
@@ -21,7 +22,7 @@ from agents import saving
 from experiment import figures, folder_lock
 from experiment.backends import run_many
 from experiment.inputs import BAD_INPUT, check_env_id, positive_count, split_sets, typed
-from experiment.jobs import Job, clear_unfinished, read_result, write_result
+from experiment.jobs import Job, clear_unfinished, is_finished, read_result, write_result
 from experiment.runs import RunSpec, check_empty, check_new_out, check_spec, default_out, run_job
 from experiment.stats import aggregate
 
@@ -78,8 +79,13 @@ def point_name(point: dict[str, str]) -> str:
 
 def point_folder(name: str) -> str:
     """The one folder of a grid point: a map's path (desc_file=maps/a.map) would nest folders, so its "/"
-    is written %2F, and "%" itself %25 so that no two names share a folder."""
-    return name.replace("%", "%25").replace("/", "%2F")
+    is written %2F, and "%" itself %25 so that no two names share a folder. A name past 200 bytes (a file
+    name holds 255) keeps its first 180 and a digest of the whole."""
+    folder = name.replace("%", "%25").replace("/", "%2F")
+    if len(folder.encode()) <= 200:
+        return folder
+    digest = hashlib.sha256(name.encode()).hexdigest()[:16]
+    return folder.encode()[:180].decode(errors="ignore") + "~" + digest
 
 
 def used_values(point: dict[str, str], spec: RunSpec) -> dict[str, Any]:
@@ -186,6 +192,7 @@ def resume_sweep(
     verbose: bool = True,
 ) -> dict[str, Any]:
     """Run every planned run of OUT that has no result.json yet (from scratch), then write the summary."""
+    saving.read_json(Path(out) / "sweep.json")  # no sweep there: said before the lock would make a folder
     with folder_lock.holding(Path(out)):
         options = dict(backend=backend, workers=workers, retries=retries, ray_address=ray_address)
         return _run_planned(Path(out), verbose=verbose, **options)
@@ -200,12 +207,16 @@ def _run_planned(out: Path, *, verbose: bool = True, **backend_options: Any) -> 
         positive_count("--workers", workers)
     todo = []
     for i, run in enumerate(runs):
+        legacy = out / run["name"] / f"seed_{run['seed']}"  # a map's run, in a sweep before point_folder
+        if "/" in run["name"] and not is_finished(out / run["folder"]) and is_finished(legacy):
+            run["folder"] = str(legacy.relative_to(out))
         run["out"] = str(out / run["folder"])
         finished = read_result(run["out"])
         if finished is not None:  # kept, with the attempts it took (record() wrote them into result.json)
             run.update(ok=True, **finished)
             run.setdefault("attempts", 1)  # its driver died before record(), or an older sweep: the last one
             continue
+        folder_lock.refuse_if_held(Path(run["out"]))  # a partial run another process still writes is not ours
         clear_unfinished(run["out"])  # a partial run is redone from scratch
         todo.append(i)
     if len(todo) < len(runs):  # on stderr like the progress lines, --json or not

@@ -216,23 +216,30 @@ def test_flags_a_mode_would_ignore_are_refused_with_one_line(tmp_path) -> None:
 
 
 def test_a_grid_over_map_files_gives_each_map_one_folder_under_out(tmp_path) -> None:
-    """desc_file=a/m.map and desc_file=b/m.map: one folder each, named by the path typed, none nested."""
+    """desc_file=a/m.map, desc_file=a%2Fm.map (a file so named) and a path too long for one file name: one
+    folder each right under OUT, none nested, none shared. A sweep from before this layout still resumes."""
     from envs.maps import DEFAULT_MAP
 
-    maps = [tmp_path / "a" / "m.map", tmp_path / "b" / "m.map"]
-    for path, powers in zip(maps, ("P", "."), strict=True):
-        path.parent.mkdir()
-        rows = [row.replace("P", powers) for row in DEFAULT_MAP]
-        path.write_text("\n".join(rows) + "\n")
+    maps = [tmp_path / "a" / "m.map", tmp_path / "a%2Fm.map", tmp_path / ("d" * 120) / ("e" * 100) / "m.map"]
+    for path, powers in zip(maps, ("P", ".", "P"), strict=True):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("\n".join(row.replace("P", powers) for row in DEFAULT_MAP) + "\n")
     out = tmp_path / "out"
-    grid = ["--grid", f"desc_file={maps[0]},{maps[1]}", "--seeds", "0"]
+    grid = ["--grid", "desc_file=" + ",".join(map(str, maps)), "--seeds", "0"]
     proc = train(*MAZE_RUN, *grid, "--workers", "2", "--out", str(out), "--json")
     assert proc.returncode == 0, proc.stderr
-    names = [f"desc_file={m}" for m in maps]
-    folders = sorted(p.name for p in out.iterdir() if p.is_dir())
-    assert folders == sorted(n.replace("/", "%2F") for n in names)
     summary = json.loads((out / "summary.json").read_text())
-    assert [p["name"] for p in summary["points"]] == names
-    for row, name in zip(summary["seeds"], names, strict=True):
-        assert Path(row["out"]) == out / name.replace("/", "%2F") / "seed_0"
-        assert (Path(row["out"]) / "model" / "config.json").is_file()
+    assert [p["name"] for p in summary["points"]] == [f"desc_file={m}" for m in maps]
+    folders = [Path(row["out"]) for row in summary["seeds"]]
+    assert len(set(folders)) == 3 and all(f.parent.parent == out and f.name == "seed_0" for f in folders)
+    assert folders[1].parent.name.endswith("a%252Fm.map") and len(folders[2].parent.name) < 220
+    assert all((f / "model" / "config.json").is_file() for f in folders)
+
+    legacy = out / f"desc_file={maps[0]}" / "seed_0"  # as the sweep before this layout nested it
+    legacy.parent.mkdir(parents=True)
+    folders[0].rename(legacy)
+    folders[0].parent.rmdir()
+    proc = train("--resume", str(out), "--json")
+    assert proc.returncode == 0 and f"3 of 3 runs already finished in {out}" in proc.stderr, proc.stderr
+    first = json.loads((out / "summary.json").read_text())["seeds"][0]
+    assert Path(first["out"]) == legacy and first["mean_return"] == summary["seeds"][0]["mean_return"]

@@ -200,26 +200,22 @@ def test_figures_and_json_files_are_replaced_by_a_rename_never_rewritten_in_plac
 
     metrics = tmp_path / "metrics.csv"
     metrics.write_text("kind,step,return,mean,std\n" + "".join(f"train,{i},{i},,\n" for i in range(1, 30)))
-    for path, write in [
-        (tmp_path / "curve.png", lambda p: learning_curve(metrics, p)),
-        (tmp_path / "summary.json", lambda p: saving.write_json(p, {"new": 1})),
+    for path, write, starts in [
+        (tmp_path / "curve.png", lambda p: learning_curve(metrics, p), b"\x89PNG\r\n\x1a\n"),
+        (tmp_path / "summary.json", lambda p: saving.write_json(p, {"new": 1}), b'{\n  "new": 1\n}'),
     ]:
         path.write_text("old")
         keeper = tmp_path / f"keeper-{path.name}"
         keeper.hardlink_to(path)
         write(path)
         assert keeper.read_text() == "old" and path.stat().st_ino != keeper.stat().st_ino
-        assert path.read_bytes() != b"old"
-    with pytest.raises(ValueError, match="Out of range float values"):
-        saving.write_json(tmp_path / "summary.json", {"bad": float("nan")})
-    assert json.loads((tmp_path / "summary.json").read_text()) == {"new": 1}
-    assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "curve.png",
-        "keeper-curve.png",
-        "keeper-summary.json",
-        "metrics.csv",
-        "summary.json",
-    ]
+        assert path.read_bytes().startswith(starts)
+    (tmp_path / "taken" / "inside").mkdir(parents=True)  # a folder where the file should go: the rename fails
+    with pytest.raises(IsADirectoryError):
+        saving.write_json(tmp_path / "taken", {"new": 2})
+    assert learning_curve(metrics, tmp_path / "bare") == tmp_path / "bare.png"  # as matplotlib names it
+    kept = ["bare.png", "curve.png", "keeper-curve.png", "keeper-summary.json", "metrics.csv", "summary.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [*kept, "taken"]
 
 
 @pytest.mark.parametrize("name", sorted(AGENTS))
