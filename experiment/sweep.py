@@ -238,7 +238,7 @@ def _run_planned(out: Path, *, verbose: bool = True, **backend_options: Any) -> 
         for i in todo
     ]
     run_many(jobs, **backend_options, on_done=record)
-    points = [(name, point) for name, point, _ in plan_points(plan)]
+    points = list({r["name"]: r["point"] for r in runs}.items())  # in plan order; not re-checked
     summary = {**summarise(runs, points), "out": str(out), "backend": backend}
     summary["failed"] = sum(not r["ok"] for r in runs)
     saving.write_json(out / "summary.json", summary)
