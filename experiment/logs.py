@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from experiment.quiet import quiet_tensorflow
+from experiment.event_files import EventWriter, drop_events_past
 
 if TYPE_CHECKING:
     from agents.base import Agent
@@ -117,46 +117,19 @@ def _whole(row: dict[str, str | None]) -> bool:
 
 
 class TensorBoardLog:
-    """Scalars into TensorBoard event files through `tf.summary`, with no need for the tensorboard package.
+    """Scalars into TensorBoard event files, written in plain Python (experiment/event_files.py).
 
-    `tf.summary.scalar` lives in tensorboard; the core `tf.summary.write` op with the "scalars" plugin
-    metadata writes exactly the same records, which TensorBoard shows as scalar charts. The writes of one
-    call run as one traced graph (one per set of tags): eagerly, four scalars an episode cost 3.6 ms, and a
-    60,000-step q-learning run on the default maze (2,476 episodes) spent 9 of its 13 s writing them.
+    A tabular run never imports TensorFlow for them, and a resumed run first drops what a killed one wrote
+    past its save. A call's scalars go into one Event.
     """
 
     def __init__(self, logdir: Path, agent: Agent, window: int = 100) -> None:
-        tf = quiet_tensorflow()
-        from tensorflow.core.framework import summary_pb2
-
-        self._tf = tf
-        self._metadata = summary_pb2.SummaryMetadata(
-            plugin_data=summary_pb2.SummaryMetadata.PluginData(plugin_name="scalars")
-        )
-        _drop_events_past(tf, logdir, agent.num_timesteps)
-        self._writer = tf.summary.create_file_writer(str(logdir))
-        self._writes: dict[tuple[str, ...], Any] = {}
+        drop_events_past(logdir, agent.num_timesteps)
+        self._writer = EventWriter(logdir)
         self._recent: deque[float] = deque(agent.episode_returns[-window:], maxlen=window)
 
-    def _traced_write(self, tags: tuple[str, ...]) -> Any:
-        """A concrete function writing values[i] under tags[i] at step, called with (int64, float32[n])."""
-        tf = self._tf
-
-        def write(step: Any, values: Any) -> None:
-            with self._writer.as_default():
-                for i, tag in enumerate(tags):
-                    tf.summary.write(tag, values[i], step=step, metadata=self._metadata)
-
-        signature = (tf.TensorSpec((), tf.int64), tf.TensorSpec((len(tags),), tf.float32))
-        return tf.function(write, autograph=False).get_concrete_function(*signature)
-
     def scalars(self, step: int, values: dict[str, float]) -> None:
-        tags = tuple(values)
-        if tags not in self._writes:
-            self._writes[tags] = self._traced_write(tags)
-        tf = self._tf
-        floats = tf.constant([float(v) for v in values.values()], tf.float32)
-        self._writes[tags](tf.constant(int(step), tf.int64), floats)
+        self._writer.scalars(int(step), {tag: float(v) for tag, v in values.items()})
 
     def __call__(self, agent: Agent) -> None:
         self._recent.append(agent.episode_returns[-1])
@@ -172,40 +145,4 @@ class TensorBoardLog:
         self.scalars(agent.num_timesteps, {"eval/mean_return": mean, "eval/std_return": std})
 
     def close(self) -> None:
-        self._writer.flush()
         self._writer.close()
-
-
-def _drop_events_past(tf: Any, logdir: Path, step: int) -> None:
-    """Resuming from a save at `step`, drop the scalars a killed run wrote after it (as metrics.csv drops
-    its rows), so TensorBoard draws one curve, not the lost stretch and its replay on top of each other.
-
-    Event files are TFRecord files of Event protos: each is read whole up to any torn last record (a kill
-    mid-write), and rewritten beside itself then renamed over, only if it held such steps.
-    """
-    from tensorflow.core.util import event_pb2
-
-    if not logdir.is_dir():
-        return
-    for path in sorted(logdir.glob("events.out.tfevents.*")):
-        records = []
-        try:
-            for record in tf.data.TFRecordDataset(str(path)):
-                records.append(record.numpy())
-        except tf.errors.DataLossError:
-            pass  # a torn last record: the whole ones before it are kept
-        kept = [r for r in records if not _past(event_pb2.Event.FromString(r), step)]
-        if len(kept) == len(records) and path.stat().st_size == sum(len(r) + 16 for r in records):
-            continue  # nothing past `step` and no torn tail (a record costs 16 bytes of framing)
-        tmp = logdir / ".rewriting.tmp"  # no "tfevents" in the name: TensorBoard never reads it
-        try:
-            with tf.io.TFRecordWriter(str(tmp)) as writer:
-                for record in kept:
-                    writer.write(record)
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
-
-
-def _past(event: Any, step: int) -> bool:
-    return event.HasField("summary") and event.step > step
