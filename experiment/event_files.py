@@ -7,13 +7,14 @@ An event file is a TFRecord file of `Event` protocol buffers (tensorflow/core/ut
 its length (uint64, little-endian), a masked CRC-32C of those 8 bytes, the bytes, and a masked CRC-32C of
 them. The first Event of a file names its version. Each later one holds wall_time (field 1), step (2)
 and a Summary (5) of Values. A Value has a tag (1), metadata (9) naming TensorBoard's "scalars" plugin,
-and a float32 scalar TensorProto (8): byte for byte the Values `tf.summary.write` makes. Only these few fields
+and a float32 scalar TensorProto (8): byte for byte the Events `tf.summary.write` makes. Only these few fields
 are encoded, so a few lines here stand in for the protobuf classes, which ship inside TensorFlow.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import socket
 import struct
@@ -75,7 +76,18 @@ _FLOAT_SCALAR = _varint(1 << 3) + _varint(1) + _message_field(2, b"")  # TensorP
 
 
 def _event(wall_time: float, step: int, body: bytes) -> bytes:
-    return _varint(1 << 3 | 1) + struct.pack("<d", wall_time) + _varint(2 << 3) + _varint(step) + body
+    """Fields in number order, a step of 0 left out: as protobuf serialises an Event."""
+    if not -(2**63) <= step < 2**63:
+        raise ValueError(f"a TensorBoard step must fit in int64, got {step}")
+    step_field = _varint(2 << 3) + _varint(step) if step else b""
+    return _varint(1 << 3 | 1) + struct.pack("<d", wall_time) + step_field + body
+
+
+def _float32(value: float) -> bytes:
+    try:
+        return struct.pack("<f", value)
+    except OverflowError:  # finite, but beyond float32: infinity, as a float32 tensor of it would be
+        return struct.pack("<f", math.copysign(math.inf, value))
 
 
 def scalars_event(wall_time: float, step: int, values: dict[str, float]) -> bytes:
@@ -84,8 +96,8 @@ def scalars_event(wall_time: float, step: int, values: dict[str, float]) -> byte
         _message_field(
             1,
             _message_field(1, tag.encode())
-            + _message_field(9, _SCALARS_METADATA)
-            + _message_field(8, _FLOAT_SCALAR + _message_field(4, struct.pack("<f", value))),
+            + _message_field(8, _FLOAT_SCALAR + _message_field(4, _float32(value)))
+            + _message_field(9, _SCALARS_METADATA),
         )
         for tag, value in values.items()
     )
@@ -128,6 +140,7 @@ def summary_step(event: bytes) -> int | None:
 
 
 def record_bytes(data: bytes) -> bytes:
+    """`data` framed as one TFRecord."""
     header = struct.pack("<Q", len(data))
     return header + struct.pack("<I", masked_crc(header)) + data + struct.pack("<I", masked_crc(data))
 
@@ -168,7 +181,9 @@ class EventWriter:
         self._file.flush()  # TensorBoard shows a live run, and a kill loses at most the record being written
 
     def scalars(self, step: int, values: dict[str, float]) -> None:
-        self._write(scalars_event(time.time(), step, values))
+        """One Event of `values` at `step`; nothing for no values (TensorFlow's writer writes none)."""
+        if values:
+            self._write(scalars_event(time.time(), step, values))
 
     def close(self) -> None:
         self._file.close()
@@ -185,7 +200,10 @@ def drop_events_past(logdir: Path, step: int) -> None:
         return
     for path in sorted(logdir.glob("events.out.tfevents.*")):
         records, whole = read_records(path)
-        kept = [r for r in records if (summary_step(r) or 0) <= step]
+        try:
+            kept = [r for r in records if (summary_step(r) or 0) <= step]
+        except (ValueError, IndexError):  # a record that is not an Event: not a file of ours to rewrite
+            continue
         if whole and len(kept) == len(records):
             continue
         tmp = logdir / ".rewriting.tmp"  # no "tfevents" in the name: TensorBoard never reads it

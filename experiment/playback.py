@@ -81,7 +81,7 @@ def evaluate_save(
         if verbose:
             print(f"wrote {gif} ({frames} frames)")
     returns = evaluate(agent, eval_env, episodes, seed=seed)
-    result = runs.report(agent, run, save, returns, runs.threshold_of(eval_env))
+    result = runs.report(agent, run, save, returns, eval_env)
     if verbose:
         print(f"{type(agent).__name__} from {save} ({agent.num_timesteps} steps) on {env_id}")
         print(" episode      return")

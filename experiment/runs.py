@@ -25,6 +25,7 @@ from agents.base import read_config
 from agents.evaluation import evaluate
 from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset, preset_timesteps
 from experiment import figures, folder_lock, maze_figures
+from experiment.exact import exact_check, exact_line
 from experiment.inputs import UsageError, make_env, positive_count
 from experiment.quiet import quiet_agent_class, quiet_tensorflow
 from experiment.training import Checks, Session, learn_with_checks
@@ -282,7 +283,7 @@ def train(
     figures.learning_curve(out / "metrics.csv", out / "learning_curve.png", title=title, threshold=threshold)
     if spec.env == "RobotMaze-v0":
         maze_figures.policy_map(agent, eval_env, out / "policy.png")
-    result = {**report(agent, run, out, returns, threshold), "stopped_when_solved": solved}
+    result = {**report(agent, run, out, returns, eval_env), "stopped_when_solved": solved}
     if verbose:
         print(summary_line(result) + (" - stopped at the first solved evaluation" if solved else ""))
         print(f"run folder: {out}")
@@ -297,9 +298,11 @@ def run_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
 # ---- results ------------------------------------------------------------------------------------------
 
 
-def report(agent: Any, run: dict[str, Any], out: Path, returns: list[float], threshold: float | None) -> dict:
-    """The JSON result of a run or an evaluation (`episodes`: how many episodes the mean is over)."""
+def report(agent: Any, run: dict[str, Any], out: Path, returns: list[float], env: gym.Env) -> dict:
+    """The JSON result of a run or an evaluation (`episodes`: how many episodes the mean is over; `exact`:
+    the greedy policy against the optimum where `env` has a model, else None)."""
     mean = float(np.mean(returns))
+    threshold = threshold_of(env)
     return {
         "agent": run["agent"],
         "env": run["env"],
@@ -317,6 +320,7 @@ def report(agent: Any, run: dict[str, Any], out: Path, returns: list[float], thr
         "best_mean_return": run.get("best_mean_return"),
         "best_step": run.get("best_step"),
         "hyperparameters": agent.hyperparameters,
+        "exact": exact_check(agent, env),
     }
 
 
@@ -328,4 +332,4 @@ def summary_line(result: dict[str, Any]) -> str:
     if result["reward_threshold"] is not None:
         verdict = "solved" if result["solved"] else "not solved"
         line += f" ({verdict}: threshold {result['reward_threshold']:g})"
-    return line
+    return line + (f"\n{exact_line(result['exact'])}" if result.get("exact") else "")

@@ -9,7 +9,15 @@ from pathlib import Path
 
 import pytest
 
-from experiment.event_files import EventWriter, crc32c, drop_events_past, read_records, summary_step
+from experiment.event_files import (
+    EventWriter,
+    crc32c,
+    drop_events_past,
+    read_records,
+    record_bytes,
+    scalars_event,
+    summary_step,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -37,19 +45,26 @@ def test_tensorflow_reads_our_scalars_as_it_writes_its_own(tmp_path: Path) -> No
         plugin_data=summary_pb2.SummaryMetadata.PluginData(plugin_name="scalars")
     )
     theirs = tf.summary.create_file_writer(str(tmp_path / "theirs"))
+    # (step, our value, theirs): a finite value beyond float32 is infinity to both
+    steps_and_values = [(7, -12.5, -12.5), (0, 1e39, float("inf")), (-3, float("nan"), float("nan"))]
+    steps_and_values.append((2**63 - 1, 0.0, 0.0))
     with theirs.as_default():
-        tf.summary.write("episode/return", -12.5, step=7, metadata=metadata)
+        for step, _, value in steps_and_values:
+            tf.summary.write("episode/return", value, step=step, metadata=metadata)
     theirs.close()
     (their_file,) = (tmp_path / "theirs").iterdir()
     their_records = [r.numpy() for r in tf.data.TFRecordDataset(str(their_file))]
-    their_value = event_pb2.Event.FromString(their_records[1]).summary.value[0]
-    assert events[1].summary.value[0].SerializeToString() == their_value.SerializeToString()  # byte for byte
+    for record, (step, value, _) in zip(their_records[1:], steps_and_values, strict=True):
+        wall_time = event_pb2.Event.FromString(record).wall_time
+        assert scalars_event(wall_time, step, {"episode/return": value}) == record  # byte for byte
 
     # TFRecord framing both ways: we read TensorFlow's file, TensorFlow reads ours
     assert read_records(their_file) == (their_records, True)
     ours = [r.numpy() for r in tf.data.TFRecordDataset(str(writer.path))]
     assert read_records(writer.path) == (ours, True)
-    assert [summary_step(r) for r in their_records] == [None, 7]
+    assert [summary_step(r) for r in their_records] == [None, 7, 0, -3, 2**63 - 1]
+    with pytest.raises(ValueError, match="int64"):
+        writer.scalars(2**63, {"x": 1.0})
 
 
 def test_a_torn_or_damaged_tail_keeps_the_whole_records_before_it(tmp_path: Path) -> None:
@@ -76,6 +91,10 @@ def test_a_torn_or_damaged_tail_keeps_the_whole_records_before_it(tmp_path: Path
     before = writer.path.stat().st_mtime_ns
     drop_events_past(tmp_path, 2)  # nothing past 2 and no torn tail: the file is left as it is
     assert writer.path.stat().st_mtime_ns == before
+    stranger = tmp_path / "events.out.tfevents.0.other"
+    stranger.write_bytes(record_bytes(b"\xff\xff\x01") + b"torn")  # framed, but not an Event
+    drop_events_past(tmp_path, 0)
+    assert stranger.read_bytes() == record_bytes(b"\xff\xff\x01") + b"torn"  # not ours to rewrite
 
 
 def test_a_tabular_run_writes_tensorboard_without_importing_tensorflow(tmp_path: Path) -> None:

@@ -60,7 +60,10 @@ def test_local_sweep_writes_a_run_folder_per_seed_and_a_summary(local_sweep) -> 
     assert set(result) >= {"seeds", "aggregate", "out"}
     assert [r["seed"] for r in result["seeds"]] == [0, 1, 2, 3]
     assert all(r["ok"] and r["num_timesteps"] == 3000 for r in result["seeds"])
-    assert set(result["aggregate"]) == {"n", "mean", "median", "iqm", "ci95_low", "ci95_high", "min", "max"}
+    stats = {"n", "mean", "median", "iqm", "ci95_low", "ci95_high", "min", "max"}
+    assert set(result["aggregate"]) == stats | {"optimal"}  # the maze has a model: runs checked exactly
+    assert result["aggregate"]["optimal"] == sum(r["optimal"] for r in result["seeds"])
+    assert all(r["optimal"] == (r["gap"] < 1e-6) for r in result["seeds"])
     means = [r["mean_return"] for r in result["seeds"]]
     assert result["aggregate"]["mean"] == pytest.approx(np.mean(means))
     assert json.loads((out / "summary.json").read_text())["seeds"] == result["seeds"]

@@ -1,0 +1,66 @@
+"""The exact check of a run on an env with a known model: its greedy policy's value against the optimum.
+
+RobotMaze-v0 (and gymnasium's FrozenLake, Taxi, CliffWalking) publish their dynamics as `unwrapped.P`, so
+the value of the greedy policy (`predict(deterministic=True)` in every state, by policy evaluation) and the
+optimum (value iteration) are known exactly. A user's own map is then checked against the truth, not
+against a return that could be any distance from the best one.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import envs
+
+TOLERANCE = 1e-6
+"""A gap below this is the optimum (both values come from sweeps run to 1e-10)."""
+MAX_STATES = 100_000
+"""Larger tables are not checked: the dense model would take too long to build for a run's report."""
+
+
+def exact_check(agent: Any, env: gym.Env) -> dict[str, Any] | None:
+    """{gamma, optimal_value, greedy_value, gap, optimal} at the env's start, or None without a model.
+
+    Values are discounted with the agent's own gamma (the objective it learns), weighted by the env's start
+    distribution. None when the env has no `P` table, its spaces are not Discrete, or gamma is 1 (a greedy
+    policy that loops would have no finite value).
+    """
+    base = env.unwrapped
+    obs_space, act_space = base.observation_space, base.action_space
+    gamma = float(getattr(getattr(agent, "config", None), "gamma", 0.99))
+    if not (
+        isinstance(getattr(base, "P", None), dict)
+        and isinstance(obs_space, gym.spaces.Discrete)
+        and isinstance(act_space, gym.spaces.Discrete)
+        and int(obs_space.n) <= MAX_STATES
+        and 0.0 <= gamma < 1.0
+    ):
+        return None
+    n_states = int(obs_space.n)
+    states = np.arange(n_states) + int(obs_space.start)
+    greedy = np.asarray(agent.predict(states, deterministic=True)).reshape(n_states) - int(act_space.start)
+    start = np.asarray(getattr(base, "initial_state_distrib", np.eye(n_states)[0]), np.float64)
+    optimal = float(start @ envs.solve(env, gamma=gamma)[0])
+    value = float(start @ envs.policy_evaluation(env, greedy, gamma=gamma))
+    gap = optimal - value
+    return {
+        "gamma": gamma,
+        "optimal_value": optimal,
+        "greedy_value": value,
+        "gap": gap,
+        "optimal": bool(gap < TOLERANCE),
+    }
+
+
+def exact_line(check: dict[str, Any]) -> str:
+    """One line for the run's report."""
+    head = f"exact check (value iteration, gamma {check['gamma']:g}): the greedy policy"
+    if check["optimal"]:
+        return f"{head} is optimal, worth {check['optimal_value']:.2f} from the start"
+    return (
+        f"{head} is worth {check['greedy_value']:.2f} from the start, {check['gap']:.3g} below the "
+        f"optimum's {check['optimal_value']:.2f}"
+    )

@@ -1,0 +1,41 @@
+"""The exact check of a run (experiment/exact.py): the greedy policy against value iteration's optimum."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import pytest
+
+from agents import QLearning
+from experiment.exact import exact_check, exact_line
+
+
+def test_a_worked_example_on_a_two_cell_maze() -> None:
+    env = gym.make("RobotMaze-v0", desc=["SG"])  # right reaches the goal (+100, the end); the rest hit walls
+    agent = QLearning(env, seed=0)
+    agent.q_table[0] = [0.0, 1.0, 0.0, 0.0]  # greedy: right
+    check = exact_check(agent, env)
+    expected = {"gamma": 0.99, "optimal_value": 100.0, "greedy_value": 100.0, "gap": 0.0, "optimal": True}
+    assert check == expected
+    assert exact_line(check).endswith("the greedy policy is optimal, worth 100.00 from the start")
+
+    agent.q_table[0] = [1.0, 0.0, 0.0, 0.0]  # greedy: up, into the wall, -1 a step for ever: -1 / (1 - 0.99)
+    check = exact_check(agent, env)
+    assert check["greedy_value"] == pytest.approx(-100.0) and check["gap"] == pytest.approx(200.0)
+    assert not check["optimal"]
+    assert "is worth -100.00 from the start, 200 below the optimum's 100.00" in exact_line(check)
+
+
+def test_the_agents_own_gamma_and_a_slipping_maze() -> None:
+    env = gym.make("RobotMaze-v0", desc=["SG"], slip=0.2)  # a slip moves sideways: into a wall here
+    agent = QLearning(env, seed=0, gamma=0.5)
+    agent.q_table[0] = [0.0, 1.0, 0.0, 0.0]
+    check = exact_check(agent, env)
+    # V = 0.8 * 100 + 0.2 * (-1 + 0.5 V)  =>  V = 79.8 / 0.9
+    assert check["gamma"] == 0.5 and check["greedy_value"] == pytest.approx(79.8 / 0.9) and check["optimal"]
+
+
+def test_no_check_without_a_model_or_with_gamma_one() -> None:
+    maze = gym.make("RobotMaze-v0")
+    assert exact_check(QLearning(maze, seed=0, gamma=1.0), maze) is None  # a looping policy has no value
+    cartpole = gym.make("CartPole-v1")
+    assert exact_check(QLearning(maze, seed=0), cartpole) is None  # no P table, no Discrete observations
