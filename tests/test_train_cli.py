@@ -115,9 +115,8 @@ def test_train_fills_the_run_folder(maze_run: tuple[dict, Path]) -> None:
     )
     assert result["out"] == str(out) and result["episodes"] == 5
     assert result["mean_return"] == 93.0 and result["std_return"] == 0.0  # the optimum of the default map
-    exact = result["exact"]  # value iteration's optimum at the start of the default map (gamma 0.99)
-    assert exact["optimal"] and exact["gap"] == 0
-    assert exact["optimal_value"] == pytest.approx(81.10057, abs=1e-5)
+    exact = result["exact"]  # value iteration's optimum at the start of the default map is 81.10057
+    assert exact["optimal"] and exact["gap"] == 0 and exact["optimal_value"] == pytest.approx(81.10057)
     for save in ("model", "best", "checkpoint"):
         assert (out / save / "config.json").is_file() and (out / save / "tables.npz").is_file()
     assert json.loads((out / "checkpoint" / "config.json").read_text())["num_timesteps"] == 5000
