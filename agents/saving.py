@@ -78,6 +78,8 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
         path = path.resolve()
     if path.exists() and not path.is_dir():
         raise ValueError(f"cannot save to {path}: it exists and is not a directory")
+    if path.is_dir():
+        _check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
@@ -101,6 +103,25 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+SAVE_FILES = (".json", ".npz", ".keras")
+"""What a save folder holds: config.json, numpy arrays and Keras models, and nothing else."""
+
+
+def _check_replaceable(path: Path) -> None:
+    """Refuse to replace a folder that is not a save: the swap would delete whatever else it holds
+    (a train.py run folder's metrics and figures, a user's own files)."""
+    entries = list(path.iterdir())
+    if not entries:
+        return
+    strangers = [e.name for e in entries if not (e.is_file() and e.suffix in SAVE_FILES)]
+    if not (path / "config.json").is_file() or strangers:
+        what = f"holds {strangers[0]!r}, which" if strangers else "holds no save (config.json), and its files"
+        raise ValueError(
+            f"cannot save to {path}: it {what} a save would delete; choose an empty or new folder"
+            + (" (a run folder's save is its model/ folder)" if (path / "run.json").is_file() else "")
+        )
 
 
 def _old_sibling(path: Path) -> Path:
@@ -233,10 +254,25 @@ def space_json_ok(desc: Any) -> bool:
 
 def _describe(desc: dict[str, Any]) -> str:
     if desc.get("type") == "Discrete":
-        return f"Discrete({desc['n']})"
+        start = f", start={desc['start']}" if desc.get("start") else ""
+        return f"Discrete({desc['n']}{start})"
     if desc.get("type") == "Box":
-        return f"Box(shape={tuple(desc['shape'])})"
+        return f"Box({_bound(desc.get('low'))}, {_bound(desc.get('high'))}, shape={tuple(desc['shape'])})"
     return str(desc.get("type"))
+
+
+def _bound(values: Any) -> str:
+    """A Box bound as gymnasium prints it: one number when all are equal, else the list (cut short)."""
+    try:
+        numbers = [f"{float(v):g}" for v in values]  # space_to_json writes infinities as "inf", "-inf"
+    except (TypeError, ValueError):
+        return "?"
+    if not numbers:
+        return "[]"
+    if len(set(numbers)) == 1:
+        return numbers[0]
+    shown = numbers if len(numbers) <= 8 else [*numbers[:2], "...", numbers[-1]]
+    return f"[{', '.join(shown)}]"
 
 
 # ---- random-number streams ----------------------------------------------------------------------------

@@ -29,6 +29,7 @@ from agents import DQN, ActorCritic, load_agent
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN = str(ROOT / "train.py")
+OTHER_SPACES = r"observation space Box\(\[-4.8, -inf, .*shape=\(4,\)\) does not fit the env's Box\(.*\(6,\)\)"
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +119,7 @@ class CartPoleObservationsThreeActions(gym.Env):
 @pytest.mark.parametrize(
     ("env", "says"),
     [
-        ("Acrobot-v1", r"observation space Box\(shape=\(4,\)\) does not fit the env's Box\(shape=\(6,\)\)"),
+        ("Acrobot-v1", OTHER_SPACES),
         ("three actions", r"action space Discrete\(2\) does not fit the env's Discrete\(3\)"),
     ],
 )
@@ -275,7 +276,7 @@ def cli(saves, tmp_path_factory: pytest.TempPathFactory) -> dict:
     [
         ("truncated actor", r"truncated/actor\.keras cannot be loaded as a Keras model"),
         ("lambda actor", r"hostile/actor\.keras cannot be loaded as a Keras model: .*`Lambda` layer"),
-        ("other spaces", r"observation space Box\(shape=\(4,\)\) does not fit the env's Box\(shape=\(6,\)\)"),
+        ("other spaces", OTHER_SPACES),
         ("nan reward actor-critic", r"non-finite reward from the env at step \d+: training stopped"),
         ("nan reward dqn", r"non-finite reward nan at step 2"),
     ],

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -127,7 +128,8 @@ def test_spaces_round_trip_with_infinite_bounds() -> None:
     space = gym.make("CartPole-v1").observation_space
     desc = json.loads(json.dumps(saving.space_to_json(space), allow_nan=False))
     saving.check_space_fits("observation", desc, space)
-    with pytest.raises(ValueError, match=r"Box\(shape=\(4,\)\).*Discrete\(3\)"):
+    bounds = r"Box\(\[-4.8, -inf, -0.418879, -inf\], \[4.8, inf, 0.418879, inf\], shape=\(4,\)\)"
+    with pytest.raises(ValueError, match=bounds + r".*Discrete\(3\)"):
         saving.check_space_fits("observation", desc, gym.spaces.Discrete(3))
 
 
@@ -165,3 +167,32 @@ def test_sigkill_at_random_moments_never_leaves_a_broken_save(tmp_path) -> None:
         assert agent.num_timesteps % 200 == 0 and agent.num_timesteps > 0
         steps.append(agent.num_timesteps)
     assert len(set(steps)) > 1, "the kills all landed at the same point: the test saw nothing"
+
+
+def test_a_save_never_replaces_a_folder_that_is_not_a_save(tmp_path: Path) -> None:
+    """The swap replaces the whole folder, so a user's files or a run folder's metrics would be deleted."""
+    agent = QLearning("RobotMaze-v0", seed=0)
+    agent.learn(50)
+    mine = tmp_path / "mine"
+    (mine / "sub").mkdir(parents=True)
+    (mine / "notes.txt").write_text("keep me")
+    with pytest.raises(ValueError, match=r"mine: it holds '(notes.txt|sub)', which a save would delete"):
+        agent.save(mine)
+    assert (mine / "notes.txt").read_text() == "keep me" and (mine / "sub").is_dir()
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "run.json").write_text("{}")
+    with pytest.raises(ValueError, match=r"holds no save \(config.json\).*a run folder's save is its model/"):
+        agent.save(run)
+    assert sorted(p.name for p in run.iterdir()) == ["run.json"]
+
+    save = tmp_path / "save"
+    save.mkdir()  # empty: fine
+    agent.save(save)
+    agent.learn(50)
+    agent.save(save)  # a save: replaced
+    assert QLearning.load(save).num_timesteps == 100
+    (save / "README.txt").write_text("my notes on this save")
+    with pytest.raises(ValueError, match="holds 'README.txt'"):
+        agent.save(save)
+    assert QLearning.load(save).num_timesteps == 100
