@@ -225,7 +225,7 @@ class Agent:
             "hyperparameters": self.hyperparameters,
             "seed": self.seed,
             "env_id": env_id(self.env),
-            "env_kwargs": _json_kwargs(self.env),
+            **_json_kwargs(self.env),
             "observation_space": saving.space_to_json(self.observation_space),
             "action_space": saving.space_to_json(self.action_space),
             "num_timesteps": self.num_timesteps,
@@ -256,7 +256,7 @@ class Agent:
         if env is None:
             if config.get("env_id") is None:
                 raise ValueError(f"the save at {folder} names no env id: pass env=")
-            env = make_env(config["env_id"], **config.get("env_kwargs", {}))
+            env = make_env(config["env_id"], **saving.saved_env_kwargs(folder, config))
         env = make_env(env)
         saving.check_space_fits("observation", config["observation_space"], env.observation_space)
         saving.check_space_fits("action", config["action_space"], env.action_space)
@@ -308,6 +308,8 @@ def _check_config_fields(folder: Path, config: dict[str, Any]) -> None:
         raise bad("hyperparameters", "an object")
     if not isinstance(config.get("env_kwargs", {}), dict):
         raise bad("env_kwargs", "an object")
+    if not isinstance(config.get("env_kwargs_unsaved", []), list):
+        raise bad("env_kwargs_unsaved", "a list")
     if not isinstance(config.get("env_id"), (str, type(None))):
         raise bad("env_id", "a string or null")
     for name in ("observation_space", "action_space"):
@@ -321,7 +323,8 @@ def _check_config_fields(folder: Path, config: dict[str, Any]) -> None:
 
 
 def _json_kwargs(env: gym.Env) -> dict[str, Any]:
-    """The env's make() keyword arguments, kept so `load_agent(path)` can remake the same env."""
+    """The env's make() keyword arguments, kept so `load_agent(path)` can remake the same env, and the
+    names of those JSON cannot hold (an object, a function), for which a load must be given the env."""
     spec = getattr(env, "spec", None)
     kwargs = dict(spec.kwargs) if spec is not None else {}
     kwargs.pop("render_mode", None)
@@ -330,4 +333,10 @@ def _json_kwargs(env: gym.Env) -> dict[str, Any]:
     registered = gym.registry.get(spec.id) if spec is not None else None
     if registered is not None and spec.max_episode_steps != registered.max_episode_steps:
         kwargs["max_episode_steps"] = spec.max_episode_steps
-    return {k: v for k, v in kwargs.items() if isinstance(v, (int, float, str, bool, list, type(None)))}
+    kept, unsaved = {}, []
+    for name, value in kwargs.items():
+        try:
+            kept[name] = saving.plain_json(value)
+        except TypeError:
+            unsaved.append(name)
+    return {"env_kwargs": kept, "env_kwargs_unsaved": unsaved}

@@ -180,6 +180,33 @@ def write_json(path: Path, data: dict[str, Any], allow_nan: bool = False) -> Non
     atomic_write(path, json.dumps(data, indent=2, allow_nan=allow_nan) + "\n")
 
 
+def plain_json(value: Any) -> Any:
+    """`value` in JSON's types: numpy scalars and arrays, tuples and str-keyed dicts converted, so that an env
+    made with `map_seed=np.int64(7)` or `desc=tuple(rows)` is saved as made. TypeError for anything else."""
+    if isinstance(value, np.generic | np.ndarray):
+        value = value.tolist()
+    if isinstance(value, float) and not np.isfinite(value):
+        raise TypeError("JSON has no infinity or NaN")
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    if isinstance(value, list | tuple):
+        return [plain_json(v) for v in value]
+    if isinstance(value, dict) and all(isinstance(k, str) for k in value):
+        return {k: plain_json(v) for k, v in value.items()}
+    raise TypeError(f"a {type(value).__name__} has no JSON form")
+
+
+def saved_env_kwargs(folder: Path, config: dict[str, Any]) -> dict[str, Any]:
+    """The env arguments a save keeps, refusing a save whose env was made with some it could not keep."""
+    unsaved = config.get("env_kwargs_unsaved") or []
+    if unsaved:
+        raise ValueError(
+            f"the save at {folder} was trained on an env made with arguments a save cannot keep "
+            f"({', '.join(map(str, unsaved))}): pass that env to load it"
+        )
+    return dict(config.get("env_kwargs", {}))
+
+
 def read_json(path: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text())

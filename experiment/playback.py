@@ -67,7 +67,7 @@ def evaluate_save(
     save = saving.resolve_save(folder)
     config = read_config(save)
     env_id = env or config.get("env_id")
-    kwargs = config.get("env_kwargs", {}) if env is None and not env_kwargs else env_kwargs or {}
+    kwargs = saving.saved_env_kwargs(save, config) if env is None and not env_kwargs else env_kwargs or {}
     if env_id is None:
         raise UsageError(f"the save at {save} names no env: pass --env")
     eval_env = make_env(env_id, kwargs)

@@ -196,3 +196,26 @@ def test_a_save_never_replaces_a_folder_that_is_not_a_save(tmp_path: Path) -> No
     with pytest.raises(ValueError, match="holds 'README.txt'"):
         agent.save(save)
     assert QLearning.load(save).num_timesteps == 100
+
+
+def test_env_arguments_of_numpy_and_tuple_types_are_saved_and_others_refused_at_load(tmp_path: Path) -> None:
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers RobotMaze-v0)
+
+    for name, kwargs in {
+        "numpy": {"random_map": 6, "map_seed": np.int64(7), "slip": np.float32(0.25)},
+        "tuple": {"random_map": (4, 5), "map_seed": 3},
+        "rows": {"desc": ("S.P", ".#.", "M.G")},  # a tuple of rows: once dropped, for the default map
+    }.items():
+        env = gym.make(MAZE, **kwargs)
+        QLearning(env, seed=0).learn(10).save(tmp_path / name)
+        again = load_agent(tmp_path / name).env.unwrapped
+        assert again.desc == env.unwrapped.desc and again.slip == env.unwrapped.slip, name
+
+    # map_name is not read when desc is given: an object, which JSON cannot hold
+    env = gym.make("FrozenLake-v1", desc=["SF", "FG"], is_slippery=np.bool_(False), map_name=object())
+    QLearning(env, seed=0).learn(10).save(tmp_path / "object")
+    with pytest.raises(ValueError, match=r"arguments a save cannot keep \(map_name\): pass that env"):
+        load_agent(tmp_path / "object")
+    assert QLearning.load(tmp_path / "object", env=env).num_timesteps == 10
