@@ -36,21 +36,10 @@ from typing import Any
 import common
 import workers
 
+from experiment.sweep import split_values
+
 WORKER = Path(workers.__file__).resolve()
 EVAL_SEED = 20_000
-
-
-def split_values(text: str) -> list[str]:
-    """'1e-3,[64,64],true' -> ['1e-3', '[64,64]', 'true']: commas inside brackets do not split."""
-    parts, depth, current = [], 0, ""
-    for ch in text:
-        depth += {"[": 1, "{": 1, "]": -1, "}": -1}.get(ch, 0)
-        if ch == "," and depth == 0:
-            parts.append(current)
-            current = ""
-        else:
-            current += ch
-    return [p.strip() for p in [*parts, current] if p.strip()]
 
 
 def value(text: str) -> Any:

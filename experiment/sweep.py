@@ -52,12 +52,25 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def split_values(text: str) -> list[str]:
+    """'1e-3,[64,64],true' -> ['1e-3', '[64,64]', 'true']: commas inside brackets do not split."""
+    parts, depth, current = [], 0, ""
+    for ch in text:
+        depth += {"[": 1, "{": 1, "]": -1, "}": -1}.get(ch, 0)
+        if ch == "," and depth == 0:
+            parts.append(current)
+            current = ""
+        else:
+            current += ch
+    return [p.strip() for p in [*parts, current] if p.strip()]
+
+
 def parse_grid(items: Sequence[str]) -> list[dict[str, str]]:
-    """["lr=0.1,0.5", "gamma=0.9,0.99"] -> the product, one dict of KEY -> value text per grid point."""
+    """["lr=0.1,0.5", "hidden=[64,64],[32]"] -> the product, one dict of KEY -> value text per grid point."""
     axes: list[tuple[str, list[str]]] = []
     for item in items:
         key, sep, values = item.partition("=")
-        options = [v.strip() for v in values.split(",") if v.strip()]
+        options = split_values(values)
         if not sep or not key.strip() or not options:
             raise ValueError(f"--grid {item!r}: use KEY=V1,V2,...")
         if key.strip() in dict(axes):
@@ -107,6 +120,10 @@ def plan_points(plan: dict[str, Any]) -> list[tuple[str, dict[str, Any], RunSpec
     Bad values are refused here, before any run starts, not in one worker after the others have run.
     """
     points = []
+    keys = [{item.partition("=")[0].strip() for item in plan[name]} for name in ("sets", "grid")]
+    both = keys[0] & keys[1]
+    if both:  # the grid's values would win without a word
+        raise ValueError(f"--set {min(both)} and --grid {min(both)}: give its values in one of them")
     for point in parse_grid(plan["grid"]):
         hyper, env_kwargs = split_sets([*plan["sets"], *(f"{k}={v}" for k, v in point.items())])
         spec = RunSpec(plan["agent"], plan["env"], env_kwargs, typed(plan["agent"], hyper), **plan["options"])

@@ -33,6 +33,22 @@ def test_parse_grid_is_the_product() -> None:
             parse_grid(bad)
 
 
+def test_grid_values_may_be_lists_and_a_grid_key_may_not_be_set_too() -> None:
+    plan = {"agent": "td3", "env": "Pendulum-v1", "seeds": [0], "sets": [], "options": {}}
+    plan["grid"] = ["hidden=[64,64],[32]", "env.max_episode_steps=50"]
+    runs = plan_runs(plan)
+    assert [r["spec"]["hyperparameters"]["hidden"] for r in runs] == [(64, 64), (32,)]
+    assert [r["folder"] for r in runs] == [
+        "hidden=[64,64],env.max_episode_steps=50/seed_0",
+        "hidden=[32],env.max_episode_steps=50/seed_0",
+    ]
+    maze = {"agent": "q-learning", "env": "RobotMaze-v0", "seeds": [0], "options": {}}
+    runs = plan_runs({**maze, "grid": ["env.random_map=[4,5],[5,6]"], "sets": []})
+    assert [r["spec"]["env_kwargs"]["random_map"] for r in runs] == [[4, 5], [5, 6]]
+    with pytest.raises(ValueError, match="--set learning_rate and --grid learning_rate: give its values"):
+        plan_runs({**maze, "grid": ["learning_rate=0.1,0.2"], "sets": ["learning_rate=0.3"]})
+
+
 def test_grid_points_are_the_values_the_runs_use() -> None:
     """Parsed as --set parses them: the agent's Config types a hyperparameter, JSON an env argument."""
     grid = ["learning_rate=0.1,0.50", "epsilon_decay_steps=1000", "env.slip=0,0.2"]
