@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 
 import gymnasium as gym
 
+from agents import saving
 from agents.base import check_count, make_env
 
 if TYPE_CHECKING:
@@ -22,6 +23,9 @@ def evaluate(
     """The undiscounted returns of `n_episodes` episodes; with `seed`, episode i resets with seed + i."""
     env = make_env(env)
     n_episodes = check_count("n_episodes", n_episodes)
+    for what in ("observation", "action"):  # other spaces: nonsense, or a failure mid-episode
+        mine = saving.space_to_json(getattr(agent, f"{what}_space"))
+        saving.check_space_fits(what, mine, getattr(env, f"{what}_space"), whose=f"{type(agent).__name__}'s")
     returns = []
     for i in range(n_episodes):
         obs, _ = env.reset(seed=None if seed is None else seed + i)

@@ -255,8 +255,8 @@ def space_to_json(space: gym.Space) -> dict[str, Any]:
     raise ValueError(f"cannot describe the space {space}: only Discrete and Box are supported")
 
 
-def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space) -> None:
-    """Raise ValueError when the env's `space` is not the one the save was trained on."""
+def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space, whose: str = "the save's") -> None:
+    """Raise ValueError when the env's `space` is not the one the save (or agent) was trained on."""
     try:
         current = space_to_json(space)
     except ValueError:
@@ -264,7 +264,7 @@ def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space) -> None
     keys = ("type", "n", "start") if saved.get("type") == "Discrete" else ("type", "shape", "low", "high")
     if any(saved.get(k) != current.get(k) for k in keys):
         raise ValueError(
-            f"the save's {what} space {_describe(saved)} does not fit the env's {_describe(current)}"
+            f"{whose} {what} space {_describe(saved)} does not fit the env's {_describe(current)}"
         )
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import agents
-from agents import TD3, Agent, QLearning, Sarsa, TabularActorCritic, load_agent, make_agent
+from agents import TD3, Agent, QLearning, Sarsa, TabularActorCritic, evaluate, load_agent, make_agent
 from agents.config import parse_value
 from agents.tabular.td_control import TDConfig
 
@@ -200,3 +200,12 @@ def test_a_non_finite_reward_stops_training_naming_the_step() -> None:
     with pytest.raises(FloatingPointError, match="non-finite reward nan at step 2"):
         agent.learn(10)
     assert np.isfinite(agent.q_table).all()
+
+
+def test_evaluate_refuses_an_env_of_other_spaces() -> None:
+    agent = QLearning("RobotMaze-v0", seed=0)
+    assert len(evaluate(agent, "RobotMaze-v0", n_episodes=2, seed=0)) == 2
+    with pytest.raises(ValueError, match=r"QLearning's observation space Discrete\(392\) does not fit"):
+        evaluate(agent, "FrozenLake-v1", n_episodes=2)
+    with pytest.raises(ValueError, match=r"QLearning's observation space .* Discrete\(50\)"):  # a power
+        evaluate(agent, gym.make("RobotMaze-v0", random_map=5, map_seed=1), n_episodes=2)
