@@ -141,11 +141,9 @@ class Agent:
 
     # ---- one env stepped by the agent itself (tabular agents, DQN, DDPG, TD3) ------------------------
     def _reset_env(self) -> Any:
-        """Start an episode in `self.env`; returns the first observation.
-
-        Every reset takes a seed from `rng` (about 8 us more than an unseeded one on the maze), so that
-        training after a load continues exactly as it would have from a save taken between episodes.
-        """
+        """Start an episode in `self.env`; returns the first observation. Each reset takes a seed from `rng`
+        (about 8 us more than an unseeded one on the maze), so that training after a load continues exactly
+        as it would have from a save taken between episodes."""
         self._episode_return, self._episode_length = 0.0, 0
         obs, _ = self.env.reset(seed=self._reset_seed())
         return obs
@@ -167,6 +165,13 @@ class Agent:
         """The (return, length) of the episode that just ended, for `learn` to record."""
         return [(self._episode_return, self._episode_length)]
 
+    def _env_moved_on(self) -> bool:
+        """Whether `env` was stepped or reset since this agent's last step (its time limit counts others)."""
+        try:
+            return self.env.get_wrapper_attr("_elapsed_steps") != self._episode_length
+        except AttributeError:  # no time limit: nothing to tell it by
+            return False
+
     def _reset_seed(self) -> int:
         """A seed for an env reset, drawn from the agent's own stream."""
         return int(self.rng.integers(2**31 - 1))
@@ -182,6 +187,8 @@ class Agent:
         A vectorised agent advances all its envs together, so it may overshoot by up to n_envs - 1.
         """
         end = self.num_timesteps + check_count("total_timesteps", total_timesteps)
+        if getattr(self, "_obs", None) is not None and self._env_moved_on():
+            self._obs = None  # the user's steps ended our episode (`evaluate(agent, agent.env)`): a new one
         while self.num_timesteps < end:
             finished = self._step()
             # Every episode a step finished is recorded before the callback may stop training: with

@@ -209,3 +209,17 @@ def test_evaluate_refuses_an_env_of_other_spaces() -> None:
         evaluate(agent, "FrozenLake-v1", n_episodes=2)
     with pytest.raises(ValueError, match=r"QLearning's observation space .* Discrete\(50\)"):  # a power
         evaluate(agent, gym.make("RobotMaze-v0", random_map=5, map_seed=1), n_episodes=2)
+
+
+def test_using_agent_env_between_learn_calls_starts_a_new_episode_as_a_load_does(tmp_path) -> None:
+    """The user's steps on agent.env (an evaluation, a reset) end the episode in progress unrecorded."""
+    disturbed = QLearning(MAZE, seed=4).learn(130)
+    disturbed.save(tmp_path / "save")
+    evaluate(disturbed, disturbed.env, n_episodes=1)  # steps and resets the env training was stepping
+    disturbed.learn(300)
+    loaded = QLearning.load(tmp_path / "save").learn(300)  # a load starts a new episode too
+    assert disturbed.episode_returns == loaded.episode_returns
+    assert disturbed.episode_lengths == loaded.episode_lengths
+    np.testing.assert_array_equal(disturbed.q_table, loaded.q_table)
+    calm = QLearning(MAZE, seed=4).learn(130).learn(300)  # untouched: the episode at step 130 goes on
+    assert calm.episode_lengths != loaded.episode_lengths
