@@ -24,8 +24,10 @@ def evaluate(
     env = make_env(env)
     n_episodes = check_count("n_episodes", n_episodes)
     for what in ("observation", "action"):  # other spaces: nonsense, or a failure mid-episode
-        mine = saving.space_to_json(getattr(agent, f"{what}_space"))
-        saving.check_space_fits(what, mine, getattr(env, f"{what}_space"), whose=f"{type(agent).__name__}'s")
+        mine = getattr(agent, f"{what}_space", None)  # any object with predict() plays (SB3's duck typing)
+        if isinstance(mine, gym.spaces.Discrete | gym.spaces.Box):
+            whose = f"{type(agent).__name__}'s"
+            saving.check_space_fits(what, saving.space_to_json(mine), getattr(env, f"{what}_space"), whose)
     returns = []
     for i in range(n_episodes):
         obs, _ = env.reset(seed=None if seed is None else seed + i)
