@@ -45,6 +45,12 @@ def env_id(env: gym.Env) -> str | None:
     return spec.id if spec is not None else None
 
 
+def _elapsed(env: gym.Env) -> int | None:
+    """Steps since the env's reset by its time limit (None without one): `learn` compares it across calls to
+    see if the user moved the env on between them (best effort: a reset and as many steps go unseen)."""
+    return env.get_wrapper_attr("_elapsed_steps") if env.has_wrapper_attr("_elapsed_steps") else None
+
+
 def check_count(name: str, value: Any) -> int:
     """A positive whole number; a float with no fraction (`learn(1e5)`, as SB3 users write) counts as one."""
     whole = isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer()
@@ -165,13 +171,6 @@ class Agent:
         """The (return, length) of the episode that just ended, for `learn` to record."""
         return [(self._episode_return, self._episode_length)]
 
-    def _env_moved_on(self) -> bool:
-        """Whether `env` was stepped or reset since this agent's last step (its time limit counts others)."""
-        try:
-            return self.env.get_wrapper_attr("_elapsed_steps") != self._episode_length
-        except AttributeError:  # no time limit: nothing to tell it by
-            return False
-
     def _reset_seed(self) -> int:
         """A seed for an env reset, drawn from the agent's own stream."""
         return int(self.rng.integers(2**31 - 1))
@@ -182,24 +181,24 @@ class Agent:
         return cfg.to_json(self.config)
 
     def learn(self, total_timesteps: int, callback: Callback | None = None) -> Agent:
-        """Train for `total_timesteps` more env steps, continuing the episode in progress.
-
-        A vectorised agent advances all its envs together, so it may overshoot by up to n_envs - 1.
-        """
+        """Train for `total_timesteps` more env steps, continuing the episode in progress (a vectorised
+        agent advances all its envs together, so it may overshoot by up to n_envs - 1)."""
         end = self.num_timesteps + check_count("total_timesteps", total_timesteps)
-        if getattr(self, "_obs", None) is not None and self._env_moved_on():
-            self._obs = None  # the user's steps ended our episode (`evaluate(agent, agent.env)`): a new one
-        while self.num_timesteps < end:
-            finished = self._step()
-            # Every episode a step finished is recorded before the callback may stop training: with
-            # several envs, episodes that end together would otherwise be lost to the history.
-            for episode_return, length in finished:
-                self.episode_returns.append(float(episode_return))
-                self.episode_lengths.append(int(length))
-            for _ in finished:
-                if callback is not None and callback(self) is False:
-                    return self
-        return self
+        if getattr(self, "_obs", None) is not None and _elapsed(self.env) != self._elapsed_at_return:
+            self._obs = None  # the user stepped or reset `env` (`evaluate(agent, agent.env)`): a new episode
+        try:
+            while self.num_timesteps < end:
+                finished = self._step()
+                # all the episodes a step ended are recorded before the callback may stop (several envs)
+                for episode_return, length in finished:
+                    self.episode_returns.append(float(episode_return))
+                    self.episode_lengths.append(int(length))
+                for _ in finished:
+                    if callback is not None and callback(self) is False:
+                        return self
+            return self
+        finally:
+            self._elapsed_at_return = _elapsed(self.env)
 
     def predict(self, obs: Any, deterministic: bool = True) -> Any:
         """One observation gives one action; a batch gives a batch."""

@@ -223,3 +223,22 @@ def test_using_agent_env_between_learn_calls_starts_a_new_episode_as_a_load_does
     np.testing.assert_array_equal(disturbed.q_table, loaded.q_table)
     calm = QLearning(MAZE, seed=4).learn(130).learn(300)  # untouched: the episode at step 130 goes on
     assert calm.episode_lengths != loaded.episode_lengths
+
+
+class _Repeat(gym.Wrapper):
+    """Two inner steps an agent's step: the time limit below counts twice the agent's own steps."""
+
+    def step(self, action):
+        obs, first, terminated, truncated, info = self.env.step(action)
+        if terminated or truncated:
+            return obs, first, terminated, truncated, info
+        obs, second, terminated, truncated, info = self.env.step(action)
+        return obs, first + second, terminated, truncated, info
+
+
+def test_learn_in_pieces_equals_learn_at_once_above_a_wrapper_that_steps_twice() -> None:
+    whole = Sarsa(_Repeat(gym.make(MAZE)), seed=5).learn(700)
+    pieces = Sarsa(_Repeat(gym.make(MAZE)), seed=5)
+    for _ in range(100):
+        pieces.learn(7)
+    assert whole.episode_returns == pieces.episode_returns and whole.episode_lengths == pieces.episode_lengths
