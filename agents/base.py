@@ -343,6 +343,7 @@ def _json_kwargs(env: gym.Env) -> dict[str, Any]:
     for name, value in kwargs.items():
         try:
             kept[name] = saving.plain_json(value)
-        except TypeError:
-            unsaved.append(name)
+        except TypeError:  # unless the registration's own (a function survives gym.make's deep copy)
+            if registered is None or registered.kwargs.get(name) is not value:
+                unsaved.append(name)
     return {"env_kwargs": kept, "env_kwargs_unsaved": unsaved}

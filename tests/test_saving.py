@@ -219,3 +219,8 @@ def test_env_arguments_of_numpy_and_tuple_types_are_saved_and_others_refused_at_
     with pytest.raises(ValueError, match=r"arguments a save cannot keep \(map_name\): pass that env"):
         load_agent(tmp_path / "object")
     assert QLearning.load(tmp_path / "object", env=env).num_timesteps == 10
+    # the same object from the env's registration: gym.make(id) gives it again, so the load needs no env
+    kwargs = {"desc": ["SF", "FG"], "map_name": len}  # a function: gym.make's deep copy keeps it
+    gym.register("ObjectKwarg-v0", entry_point=type(env.unwrapped), kwargs=kwargs, max_episode_steps=20)
+    QLearning("ObjectKwarg-v0", seed=0).learn(10).save(tmp_path / "registered")
+    assert load_agent(tmp_path / "registered").num_timesteps == 10
