@@ -57,11 +57,15 @@ def split_values(text: str) -> list[str]:
     parts, depth, current = [], 0, ""
     for ch in text:
         depth += {"[": 1, "{": 1, "]": -1, "}": -1}.get(ch, 0)
+        if depth < 0:
+            break
         if ch == "," and depth == 0:
             parts.append(current)
             current = ""
         else:
             current += ch
+    if depth != 0:
+        raise ValueError(f"--grid values {text!r}: unbalanced brackets")
     return [p.strip() for p in [*parts, current] if p.strip()]
 
 
@@ -120,10 +124,6 @@ def plan_points(plan: dict[str, Any]) -> list[tuple[str, dict[str, Any], RunSpec
     Bad values are refused here, before any run starts, not in one worker after the others have run.
     """
     points = []
-    keys = [{item.partition("=")[0].strip() for item in plan[name]} for name in ("sets", "grid")]
-    both = keys[0] & keys[1]
-    if both:  # the grid's values would win without a word
-        raise ValueError(f"--set {min(both)} and --grid {min(both)}: give its values in one of them")
     for point in parse_grid(plan["grid"]):
         hyper, env_kwargs = split_sets([*plan["sets"], *(f"{k}={v}" for k, v in point.items())])
         spec = RunSpec(plan["agent"], plan["env"], env_kwargs, typed(plan["agent"], hyper), **plan["options"])
@@ -177,6 +177,9 @@ def run_sweep(
         "sets": list(sets or []),
         "options": options,
     }
+    keys = [{item.partition("=")[0].strip() for item in plan[name]} for name in ("sets", "grid")]
+    for key in sorted(keys[0] & keys[1]):  # the grid's values would win without a word (as older plans resume)
+        raise ValueError(f"--set {key} and --grid {key}: give one of them")
     plan_runs(plan)
     out = Path(out) if out is not None else default_out(env, agent, "sweep")
     check_new_out(out)

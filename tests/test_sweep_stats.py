@@ -45,8 +45,14 @@ def test_grid_values_may_be_lists_and_a_grid_key_may_not_be_set_too() -> None:
     maze = {"agent": "q-learning", "env": "RobotMaze-v0", "seeds": [0], "options": {}}
     runs = plan_runs({**maze, "grid": ["env.random_map=[4,5],[5,6]"], "sets": []})
     assert [r["spec"]["env_kwargs"]["random_map"] for r in runs] == [[4, 5], [5, 6]]
-    with pytest.raises(ValueError, match="--set learning_rate and --grid learning_rate: give its values"):
-        plan_runs({**maze, "grid": ["learning_rate=0.1,0.2"], "sets": ["learning_rate=0.3"]})
+    with pytest.raises(ValueError, match="--set learning_rate and --grid learning_rate: give one of them"):
+        run_sweep("q-learning", "RobotMaze-v0", seeds=[0], grid=["learning_rate=0.1"], sets=["learning_rate=1"])
+    # an older plan that had both still plans (and resumes) as it ran: the grid's value wins
+    runs = plan_runs({**maze, "grid": ["learning_rate=0.1,0.2"], "sets": ["learning_rate=0.3"]})
+    assert [r["spec"]["hyperparameters"]["learning_rate"] for r in runs] == [0.1, 0.2]
+    for bad in ("[64,64", "64],[32", "[1,[2]"):
+        with pytest.raises(ValueError, match="unbalanced brackets"):
+            parse_grid([f"hidden={bad}"])
 
 
 def test_grid_points_are_the_values_the_runs_use() -> None:
