@@ -33,6 +33,9 @@ def test_parse_grid_is_the_product() -> None:
             parse_grid(bad)
 
 
+MAZE_ID = "RobotMaze-v0"
+
+
 def test_grid_values_may_be_lists_and_a_grid_key_may_not_be_set_too() -> None:
     plan = {"agent": "td3", "env": "Pendulum-v1", "seeds": [0], "sets": [], "options": {}}
     plan["grid"] = ["hidden=[64,64],[32]", "env.max_episode_steps=50"]
@@ -46,7 +49,7 @@ def test_grid_values_may_be_lists_and_a_grid_key_may_not_be_set_too() -> None:
     runs = plan_runs({**maze, "grid": ["env.random_map=[4,5],[5,6]"], "sets": []})
     assert [r["spec"]["env_kwargs"]["random_map"] for r in runs] == [[4, 5], [5, 6]]
     with pytest.raises(ValueError, match="--set learning_rate and --grid learning_rate: give one of them"):
-        run_sweep("q-learning", "RobotMaze-v0", seeds=[0], grid=["learning_rate=0.1"], sets=["learning_rate=1"])
+        run_sweep("q-learning", MAZE_ID, seeds=[0], grid=["learning_rate=0.1"], sets=["learning_rate=1"])
     # an older plan that had both still plans (and resumes) as it ran: the grid's value wins
     runs = plan_runs({**maze, "grid": ["learning_rate=0.1,0.2"], "sets": ["learning_rate=0.3"]})
     assert [r["spec"]["hyperparameters"]["learning_rate"] for r in runs] == [0.1, 0.2]
