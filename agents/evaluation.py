@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import gymnasium as gym
+import numpy as np
 
-from agents import saving
 from agents.base import check_count, make_env
 
 if TYPE_CHECKING:
@@ -23,11 +23,8 @@ def evaluate(
     """The undiscounted returns of `n_episodes` episodes; with `seed`, episode i resets with seed + i."""
     env = make_env(env)
     n_episodes = check_count("n_episodes", n_episodes)
-    for what in ("observation", "action"):  # other spaces: nonsense, or a failure mid-episode
-        mine = getattr(agent, f"{what}_space", None)  # any object with predict() plays (SB3's duck typing)
-        if isinstance(mine, gym.spaces.Discrete | gym.spaces.Box):
-            whose = f"{type(agent).__name__}'s"
-            saving.check_space_fits(what, saving.space_to_json(mine), getattr(env, f"{what}_space"), whose)
+    for what in ("observation", "action"):
+        _check_plays(agent, what, getattr(agent, f"{what}_space", None), getattr(env, f"{what}_space"))
     returns = []
     for i in range(n_episodes):
         obs, _ = env.reset(seed=None if seed is None else seed + i)
@@ -38,3 +35,23 @@ def evaluate(
             done = terminated or truncated
         returns.append(total)
     return returns
+
+
+def _check_plays(agent: Agent, what: str, mine: gym.Space | None, theirs: gym.Space) -> None:
+    """Refuse an env the agent cannot play (a maze agent on FrozenLake: nonsense, or a failure mid-episode).
+
+    Discrete spaces must be equal and Box shapes too; an env's action bounds may be wider than the agent's
+    (a ClipAction env's are infinite), observation bounds may differ (a normalising wrapper's). Any object
+    with `predict()` and no spaces plays, as with SB3's evaluate_policy.
+    """
+    if not isinstance(mine, gym.spaces.Discrete | gym.spaces.Box):
+        return
+    fits = type(mine) is type(theirs)
+    if fits and isinstance(mine, gym.spaces.Discrete):
+        fits = (mine.n, mine.start) == (theirs.n, theirs.start)
+    elif fits:
+        fits = mine.shape == theirs.shape
+        if fits and what == "action":
+            fits = bool(np.all(theirs.low <= mine.low) and np.all(mine.high <= theirs.high))
+    if not fits:
+        raise ValueError(f"{type(agent).__name__}'s {what} space {mine} does not fit the env's {theirs}")

@@ -209,6 +209,10 @@ def test_evaluate_refuses_an_env_of_other_spaces() -> None:
         evaluate(agent, "FrozenLake-v1", n_episodes=2)
     with pytest.raises(ValueError, match=r"QLearning's observation space .* Discrete\(50\)"):  # a power
         evaluate(agent, gym.make("RobotMaze-v0", random_map=5, map_seed=1), n_episodes=2)
+    td3 = TD3("Pendulum-v1", seed=0)
+    assert len(evaluate(td3, gym.wrappers.ClipAction(gym.make("Pendulum-v1")), n_episodes=1)) == 1  # wider
+    with pytest.raises(ValueError, match=r"TD3's action space Box\(-2.0, 2.0.* the env's Box\(-1.0, 1.0"):
+        evaluate(td3, gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0), n_episodes=1)
 
 
 def test_using_agent_env_between_learn_calls_starts_a_new_episode_as_a_load_does(tmp_path) -> None:
