@@ -78,8 +78,7 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
         path = path.resolve()
     if path.exists() and not path.is_dir():
         raise ValueError(f"cannot save to {path}: it exists and is not a directory")
-    if path.is_dir():
-        _check_replaceable(path)
+    check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
@@ -107,20 +106,26 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
 
 SAVE_FILES = (".json", ".npz", ".keras")
 """What a save folder holds: config.json, numpy arrays and Keras models, and nothing else."""
+FOLDER_METADATA = (".DS_Store", "Thumbs.db", "desktop.ini")
+"""What a file browser leaves in any folder it shows: replaced with the save, never a user's work."""
 
 
-def _check_replaceable(path: Path) -> None:
+def check_replaceable(path: Path) -> None:
     """Refuse to replace a folder that is not a save: the swap would delete whatever else it holds
     (a train.py run folder's metrics and figures, a user's own files)."""
-    entries = list(path.iterdir())
-    if not entries:
+    if not path.is_dir() or not any(path.iterdir()):
         return
-    strangers = [e.name for e in entries if not (e.is_file() and e.suffix in SAVE_FILES)]
+    strangers = [
+        e.name
+        for e in sorted(path.iterdir())
+        if not (e.is_file() and (e.suffix in SAVE_FILES or e.name in FOLDER_METADATA))
+    ]
     if not (path / "config.json").is_file() or strangers:
         what = f"holds {strangers[0]!r}, which" if strangers else "holds no save (config.json), and its files"
+        hint = " (a run folder's save is its model/ folder)" if (path / "run.json").is_file() else ""
         raise ValueError(
-            f"cannot save to {path}: it {what} a save would delete; choose an empty or new folder"
-            + (" (a run folder's save is its model/ folder)" if (path / "run.json").is_file() else "")
+            f"cannot save to {path}: it {what} a save would delete: move them out, or save to an empty or new"
+            f" folder{hint}"
         )
 
 

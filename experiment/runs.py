@@ -253,6 +253,8 @@ def train(
     spec = RunSpec.from_json(run)
     eval_env = make_env(spec.env, spec.env_kwargs)
     threshold = threshold_of(eval_env)
+    for save in ("model", "checkpoint", "best"):  # refused now, not after the training the save would lose
+        saving.check_replaceable(out / save)
     write_run(out, run)  # before any step: a run killed before its first save still says what it was
     checks = Checks(
         eval_env=eval_env,

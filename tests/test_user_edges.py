@@ -226,3 +226,25 @@ def test_a_value_out_of_range_is_named_with_the_agent_the_user_made(name: str) -
     for cls in (agent_class(name), user_class):
         with pytest.raises(ValueError, match=rf"^{cls.__name__}: gamma must be in \[0, 1\], got 2\.0$"):
             cls(env, seed=0, gamma=2)
+
+
+def test_a_resume_refuses_before_training_when_a_save_folder_holds_a_users_file(tmp_path: Path) -> None:
+    """The final save would fail only after the whole run's training; a file browser's .DS_Store is fine."""
+    out = tmp_path / "run"
+
+    def train(*args: str) -> subprocess.CompletedProcess:
+        command = [sys.executable, str(ROOT / "train.py"), *args, "--no-progress"]
+        return subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+
+    first = train("--agent", "q-learning", "--env", MAZE, "--timesteps", "600", "--out", str(out))
+    assert first.returncode == 0, first.stderr
+    (out / "checkpoint" / ".DS_Store").write_bytes(b"\0")
+    (out / "model" / "notes.txt").write_text("mine")
+    proc = train("--resume", str(out), "--timesteps", "300")
+    said = "model: it holds 'notes.txt', which a save would delete: move them out, or save to an empty or new"
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].endswith(said + " folder")
+    assert json.loads((out / "model" / "config.json").read_text())["num_timesteps"] == 600
+    assert "notes.txt" in {p.name for p in (out / "model").iterdir()}
+    (out / "model" / "notes.txt").unlink()
+    assert train("--resume", str(out), "--timesteps", "300").returncode == 0
+    assert not (out / "checkpoint" / ".DS_Store").exists()  # replaced with the save
