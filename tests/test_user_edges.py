@@ -243,7 +243,8 @@ def test_a_resume_refuses_before_training_when_a_save_folder_holds_a_users_file(
     proc = train("--resume", str(out), "--timesteps", "300")
     said = "model: it holds 'notes.txt', which a save would delete: move them out, or save to an empty or new"
     assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].endswith(said + " folder")
-    assert json.loads((out / "model" / "config.json").read_text())["num_timesteps"] == 600
+    for save in ("model", "checkpoint"):  # nothing was trained: no checkpoint past the first run either
+        assert json.loads((out / save / "config.json").read_text())["num_timesteps"] == 600
     assert "notes.txt" in {p.name for p in (out / "model").iterdir()}
     (out / "model" / "notes.txt").unlink()
     assert train("--resume", str(out), "--timesteps", "300").returncode == 0
