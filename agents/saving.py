@@ -260,17 +260,32 @@ def space_to_json(space: gym.Space) -> dict[str, Any]:
     raise ValueError(f"cannot describe the space {space}: only Discrete and Box are supported")
 
 
-def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space, whose: str = "the save's") -> None:
-    """Raise ValueError when the env's `space` is not the one the save (or agent) was trained on."""
+def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space) -> None:
+    """Raise ValueError when the env's `space` is not the one the save was trained on."""
     try:
         current = space_to_json(space)
     except ValueError:
         current = {"type": type(space).__name__}
     keys = ("type", "n", "start") if saved.get("type") == "Discrete" else ("type", "shape", "low", "high")
-    if any(saved.get(k) != current.get(k) for k in keys):
-        raise ValueError(
-            f"{whose} {what} space {_describe(saved)} does not fit the env's {_describe(current)}"
-        )
+    differ = [k for k in keys if not _same(saved.get(k), current.get(k))]
+    if differ:
+        theirs = _describe(current)
+        if theirs == _describe(saved):  # the short forms hide it: name the first bound that differs
+            bound, mine = differ[0], saved[differ[0]]
+            i = next(i for i, (a, b) in enumerate(zip(mine, current[bound], strict=True)) if not _same(a, b))
+            theirs += f", whose {bound}[{i}] is {current[bound][i]} where the save's is {mine[i]}"
+        raise ValueError(f"the save's {what} space {_describe(saved)} does not fit the env's {theirs}")
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal, or bounds equal to float32's precision (a float64 Box of the same numbers fits)."""
+    if a == b:
+        return True
+    try:
+        x, y = np.asarray(a, np.float64), np.asarray(b, np.float64)  # "inf" strings become infinities
+    except (TypeError, ValueError):
+        return False
+    return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-6, atol=0.0))
 
 
 def space_json_ok(desc: Any) -> bool:

@@ -131,6 +131,14 @@ def test_spaces_round_trip_with_infinite_bounds() -> None:
     bounds = r"Box\(\[-4.8, -inf, -0.418879, -inf\], \[4.8, inf, 0.418879, inf\], shape=\(4,\)\)"
     with pytest.raises(ValueError, match=bounds + r".*Discrete\(3\)"):
         saving.check_space_fits("observation", desc, gym.spaces.Discrete(3))
+    Box = gym.spaces.Box
+    narrow, wide = (Box(-0.1, 0.1, (1,), dtype) for dtype in (np.float32, np.float64))
+    saving.check_space_fits("action", saving.space_to_json(narrow), wide)  # the same bounds in float64: fits
+    high = np.array([5.0, *[1.0] * 9], np.float32)
+    other = high.copy()
+    other[4] = 2.0  # both print as Box(0, [5, 1, ..., 1], shape=(10,)): the message names the bound
+    with pytest.raises(ValueError, match=r"shape=\(10,\)\), whose high\[4\] is 2.0 where the save's is 1.0"):
+        saving.check_space_fits("observation", saving.space_to_json(Box(0, high)), Box(0, other))
 
 
 KILL_LOOP = textwrap.dedent(
