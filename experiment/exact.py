@@ -17,8 +17,11 @@ import envs
 
 TOLERANCE = 1e-6
 """A gap below this is the optimum (both values come from sweeps run to 1e-10)."""
-MAX_STATES = 100_000
-"""Larger tables are not checked: the dense model would take too long to build for a run's report."""
+MAX_STATES = 5_000
+"""Larger tables are not checked, to keep a run's report quick: on a 12,288-state maze the check took 4.9 s,
+on the random family's largest (800 states) 0.23 s (2026-12-24)."""
+CHUNK = 1024
+"""States asked of `predict` at a time: a deep agent one-hot encodes each, a (chunk, states) array."""
 
 
 def exact_check(agent: Any, env: gym.Env) -> dict[str, Any] | None:
@@ -41,7 +44,8 @@ def exact_check(agent: Any, env: gym.Env) -> dict[str, Any] | None:
         return None
     n_states = int(obs_space.n)
     states = np.arange(n_states) + int(obs_space.start)
-    greedy = np.asarray(agent.predict(states, deterministic=True)).reshape(n_states) - int(act_space.start)
+    chunks = [agent.predict(states[i : i + CHUNK], deterministic=True) for i in range(0, n_states, CHUNK)]
+    greedy = np.concatenate([np.asarray(c).reshape(-1) for c in chunks]) - int(act_space.start)
     start = np.asarray(getattr(base, "initial_state_distrib", np.eye(n_states)[0]), np.float64)
     optimal = float(start @ envs.solve(env, gamma=gamma)[0])
     value = float(start @ envs.policy_evaluation(env, greedy, gamma=gamma))

@@ -39,3 +39,8 @@ def test_no_check_without_a_model_or_with_gamma_one() -> None:
     assert exact_check(QLearning(maze, seed=0, gamma=1.0), maze) is None  # a looping policy has no value
     cartpole = gym.make("CartPole-v1")
     assert exact_check(QLearning(maze, seed=0), cartpole) is None  # no P table, no Discrete observations
+
+
+def test_a_table_too_large_to_check_quickly_is_not_checked() -> None:
+    env = gym.make("RobotMaze-v0", desc=["S" + "P" * 10 + "G"])  # 12 cells x 2**10 power masks
+    assert env.observation_space.n == 12_288 and exact_check(QLearning(env, seed=0), env) is None
