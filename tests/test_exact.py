@@ -44,3 +44,15 @@ def test_no_check_without_a_model_or_with_gamma_one() -> None:
 def test_a_table_too_large_to_check_quickly_is_not_checked() -> None:
     env = gym.make("RobotMaze-v0", desc=["S" + "P" * 10 + "G"])  # 12 cells x 2**10 power masks
     assert env.observation_space.n == 12_288 and exact_check(QLearning(env, seed=0), env) is None
+
+
+def test_states_asked_in_chunks_give_the_policy_asked_at_once() -> None:
+    import numpy as np
+
+    import envs
+
+    env = gym.make("RobotMaze-v0", desc=["S" + "P" * 7 + "G"])  # 9 cells x 2**7 masks: 1,152 states, two chunks
+    agent = QLearning(env, seed=0).learn(3000)
+    greedy = agent.predict(np.arange(env.observation_space.n), deterministic=True)
+    value = envs.policy_evaluation(env, greedy, gamma=0.99)[env.unwrapped.start_state]
+    assert exact_check(agent, env)["greedy_value"] == pytest.approx(value, abs=1e-9)
