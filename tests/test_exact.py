@@ -51,7 +51,7 @@ def test_states_asked_in_chunks_give_the_policy_asked_at_once() -> None:
 
     import envs
 
-    env = gym.make("RobotMaze-v0", desc=["S" + "P" * 7 + "G"])  # 9 cells x 2**7 masks: 1,152 states, two chunks
+    env = gym.make("RobotMaze-v0", desc=["S" + "P" * 7 + "G"])  # 9 cells x 2**7 masks: 1,152 states
     agent = QLearning(env, seed=0).learn(3000)
     greedy = agent.predict(np.arange(env.observation_space.n), deterministic=True)
     value = envs.policy_evaluation(env, greedy, gamma=0.99)[env.unwrapped.start_state]
