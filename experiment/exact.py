@@ -17,8 +17,8 @@ import envs
 
 TOLERANCE = 1e-6
 """A gap below this is the optimum (both values come from sweeps run to 1e-10)."""
-MAX_STATES = 5_000
-"""Larger tables are not checked, to keep a run's report quick: on a 12,288-state maze the check took 4.9 s,
+MAX_STATES = 20_000
+"""Larger tables are not checked, to keep a run's report quick: on a 12,288-state maze the check takes 1.0 s,
 on the random family's largest (800 states) 0.23 s (2026-12-24)."""
 CHUNK = 1024
 """States asked of `predict` at a time: a deep agent one-hot encodes each, a (chunk, states) array."""
@@ -46,7 +46,11 @@ def exact_check(agent: Any, env: gym.Env) -> dict[str, Any] | None:
     states = np.arange(n_states) + int(obs_space.start)
     chunks = [agent.predict(states[i : i + CHUNK], deterministic=True) for i in range(0, n_states, CHUNK)]
     greedy = np.concatenate([np.asarray(c).reshape(-1) for c in chunks]) - int(act_space.start)
-    start = np.asarray(getattr(base, "initial_state_distrib", np.eye(n_states)[0]), np.float64)
+    start = getattr(base, "initial_state_distrib", None)
+    if start is None:  # no start distribution: the first state, as toy-text envs number their start
+        start = np.zeros(n_states)
+        start[0] = 1.0
+    start = np.asarray(start, np.float64)
     optimal = float(start @ envs.solve(env, gamma=gamma)[0])
     value = float(start @ envs.policy_evaluation(env, greedy, gamma=gamma))
     gap = optimal - value

@@ -42,8 +42,8 @@ def test_no_check_without_a_model_or_with_gamma_one() -> None:
 
 
 def test_a_table_too_large_to_check_quickly_is_not_checked() -> None:
-    env = gym.make("RobotMaze-v0", desc=["S" + "P" * 10 + "G"])  # 12 cells x 2**10 power masks
-    assert env.observation_space.n == 12_288 and exact_check(QLearning(env, seed=0), env) is None
+    env = gym.make("RobotMaze-v0", desc=["S" + "P" * 10 + "G", "." * 12])  # 24 cells x 2**10 power masks
+    assert env.observation_space.n == 24_576 and exact_check(QLearning(env, seed=0), env) is None
 
 
 def test_states_asked_in_chunks_give_the_policy_asked_at_once() -> None:
