@@ -126,6 +126,60 @@ def test_a_model_keras_could_not_load_back_is_refused_and_the_previous_save_kept
     assert [p.name for p in tmp_path.iterdir()] == ["dqn"]
 
 
+def plain_swish(x):
+    return x * keras.ops.sigmoid(x)
+
+
+@keras.saving.register_keras_serializable(package="tests")
+def registered_swish(x):
+    return x * keras.ops.sigmoid(x)
+
+
+def test_an_activation_keras_cannot_name_is_refused_when_the_agent_is_built(tmp_path) -> None:
+    """Once it trained, saved a file no load could read (ActorCritic) or failed inside Keras (DQN's clone)."""
+
+    def actor_with(activation) -> type[ActorCritic]:
+        class Custom(ActorCritic):
+            def build_actor(self) -> keras.Model:
+                inputs = keras.Input((4,))
+                hidden = keras.layers.Dense(8, activation=activation)(inputs)
+                return keras.Model(inputs, keras.layers.Dense(2)(hidden))
+
+        return Custom
+
+    for activation, name in ((plain_swish, "plain_swish"), (lambda x: x, "<lambda>")):
+        with pytest.raises(ValueError, match=f"the actor: layer .* has the activation {name}, which Keras"):
+            actor_with(activation)("CartPole-v1", seed=0)
+
+    class SwishDQN(DQN):
+        def build_q_network(self) -> keras.Model:
+            inputs = keras.Input((4,))
+            return keras.Model(inputs, keras.layers.Dense(2, activation=plain_swish)(inputs))
+
+    with pytest.raises(ValueError, match="the Q-network: layer .* plain_swish, which Keras cannot load back"):
+        SwishDQN("CartPole-v1", seed=0)
+    agent = actor_with(registered_swish)("CartPole-v1", seed=0).learn(100)  # registered: trains, saves, loads
+    agent.save(tmp_path / "swish")
+    again = type(agent).load(tmp_path / "swish")
+    obs = np.zeros((3, 4), np.float32)
+    np.testing.assert_array_equal(again.predict(obs), agent.predict(obs))
+
+
+def test_a_regulariser_the_update_would_ignore_and_a_float64_output_are_refused_when_built() -> None:
+    def q_network(**options) -> type[DQN]:
+        class Custom(DQN):
+            def build_q_network(self) -> keras.Model:
+                inputs = keras.Input((4,))
+                return keras.Model(inputs, keras.layers.Dense(2, **options)(inputs))
+
+        return Custom
+
+    with pytest.raises(ValueError, match=r"the Q-network has 1 regularisation loss\(es\).*does not add"):
+        q_network(kernel_regularizer=keras.regularizers.L2(1.0))("CartPole-v1", seed=0)
+    with pytest.raises(ValueError, match=r"the Q-network gives float64; end it with a float32 layer"):
+        q_network(dtype="float64")("CartPole-v1", seed=0)
+
+
 def test_saving_through_a_symlink_writes_into_the_folder_it_names(tmp_path) -> None:
     agent = QLearning(MAZE, seed=0).learn(100)
     agent.save(tmp_path / "real")

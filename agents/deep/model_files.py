@@ -14,18 +14,40 @@ import numpy as np
 
 
 def save_model(model: keras.Model, path: Path) -> None:
-    """`model.save(path)`, refused first if a class in it is neither Keras's own nor registered.
+    """`model.save(path)`, refused first if Keras could not load the file back (`check_loadable`).
 
     Keras would write such a model without complaint, and the save could then never be loaded, even in
     the same process; refused here, inside the atomic save, the previous save stays as it was.
     """
-    unregistered = sorted({type(layer).__name__ for layer in _layers(model) if not _loadable(type(layer))})
-    if unregistered:
-        raise ValueError(
-            f"cannot save {model.name!r}: {unregistered[0]} is not registered with Keras, so the file could "
-            "not be loaded; decorate it with @keras.saving.register_keras_serializable()"
-        )
+    check_loadable(model, f"cannot save {model.name!r}")
     model.save(path)
+
+
+def check_loadable(model: keras.Model, context: str, classes: bool = True) -> None:
+    """Refuse a model with a layer class that is neither Keras's own nor registered (unless `classes` is
+    False), or a layer function (an activation) Keras cannot name: an unregistered Python function,
+    `tf.nn.relu`, a lambda. The agents check functions at construction, where DQN's and DDPG's target copies
+    would fail inside Keras, and everything at every save."""
+    unregistered = sorted({type(layer).__name__ for layer in _layers(model) if not _loadable(type(layer))})
+    if classes and unregistered:
+        raise ValueError(
+            f"{context}: {unregistered[0]} is not registered with Keras, so the file could not be loaded; "
+            "decorate it with @keras.saving.register_keras_serializable()"
+        )
+    for layer in _layers(model):
+        for attr in ("activation", "recurrent_activation"):
+            function = getattr(layer, attr, None)
+            if not callable(function):
+                continue
+            try:
+                keras.activations.deserialize(keras.activations.serialize(function))
+            except Exception:  # Keras raises TypeError, OSError (a lambda's source), ...
+                name = getattr(function, "__name__", repr(function))
+                raise ValueError(
+                    f"{context}: layer {layer.name!r} has the activation {name}, which Keras cannot load "
+                    "back from a file; use its name ('relu') or keras.activations.relu, or register it "
+                    "with @keras.saving.register_keras_serializable()"
+                ) from None
 
 
 def _layers(layer: Any) -> list[Any]:

@@ -19,6 +19,8 @@ import keras
 import numpy as np
 import tensorflow as tf
 
+from agents.deep import model_files
+
 
 def seed_everything(seed: int | None) -> None:
     """Seed Keras' initialisers, Python's and TensorFlow's generators: one seed, the same networks."""
@@ -163,6 +165,15 @@ def check_model(model: Any, what: str, n_inputs: int) -> None:
         raise ValueError(
             f"the {what} takes {len(inputs)} inputs and gives {len(outputs)} outputs; "
             f"expected {expected} in and one output"
+        )
+    model_files.check_loadable(model, f"the {what}", classes=False)  # not at a save or a target's clone
+    dtype = keras.backend.standardize_dtype(outputs[0].dtype)
+    if dtype != "float32":  # the updates compute in float32: a mixed-precision model ends in a float32 layer
+        raise ValueError(f"the {what} gives {dtype}; end it with a float32 layer (dtype='float32')")
+    if model.losses:  # Keras's fit adds them to the loss; these updates do not, so they would do nothing
+        raise ValueError(
+            f"the {what} has {len(model.losses)} regularisation loss(es) (a kernel_regularizer, ...), which "
+            "this agent's update does not add: remove them"
         )
 
 
