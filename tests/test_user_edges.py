@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401 - registers RobotMaze-v0
-from agents import AGENTS, DDPG, DQN, ActorCritic, QLearning, agent_class, load_agent
+from agents import AGENTS, DDPG, DQN, TD3, ActorCritic, QLearning, agent_class, load_agent
 from agents.registry import is_tabular
 
 MAZE = "RobotMaze-v0"
@@ -303,3 +303,22 @@ def test_a_resume_refuses_before_training_when_a_save_folder_holds_a_users_file(
     (out / "model" / "notes.txt").unlink()
     assert train("--resume", str(out), "--timesteps", "300").returncode == 0
     assert not (out / "checkpoint" / ".DS_Store").exists()  # replaced with the save
+
+
+class DropoutTD3(TD3):
+    def build_actor(self) -> keras.Model:
+        obs = keras.Input(self.observation_space.shape)
+        hidden = keras.layers.Dropout(0.2)(keras.layers.Dense(32, activation="relu")(obs))
+        return keras.Model(obs, keras.layers.Rescaling(2.0)(keras.layers.Dense(1, activation="tanh")(hidden)))
+
+
+def test_dropouts_draws_are_saved_so_loads_and_resumes_are_exact(tmp_path) -> None:
+    """A .keras file keeps no seed-generator state: each load drew a new Dropout seed, and trained apart."""
+    options = {"seed": 3, "learning_starts": 100, "hidden": [32, 32]}
+    DropoutTD3("Pendulum-v1", **options).learn(200).save(tmp_path / "save")
+    first, second = (DropoutTD3.load(tmp_path / "save").learn(150) for _ in range(2))
+    whole = DropoutTD3("Pendulum-v1", **options).learn(350)
+    for other in (second, whole):
+        for mine, theirs in zip(first.actor.get_weights(), other.actor.get_weights(), strict=True):
+            np.testing.assert_array_equal(mine, theirs)
+    assert (tmp_path / "save" / "actor.seeds.npz").is_file()  # beside actor.keras: the generators' states

@@ -12,6 +12,8 @@ from typing import Any
 import keras
 import numpy as np
 
+from agents import saving
+
 
 def save_model(model: keras.Model, path: Path) -> None:
     """`model.save(path)`, refused first if Keras could not load the file back (`check_loadable`).
@@ -21,6 +23,18 @@ def save_model(model: keras.Model, path: Path) -> None:
     """
     check_loadable(model, f"cannot save {model.name!r}")
     model.save(path)
+    states = _seed_states(model)
+    if states:  # Dropout's draws: the .keras file does not keep them, and a load would draw a new seed
+        np.savez(_seeds_file(path), *[state.numpy() for state in states])
+
+
+def _seed_states(model: keras.Model) -> list[Any]:
+    """The state variables of the random-number generators in a model's layers (Dropout, GaussianNoise)."""
+    return [gen.state for layer in _layers(model) for gen in getattr(layer, "_seed_generators", [])]
+
+
+def _seeds_file(path: Path) -> Path:
+    return path.with_name(f"{path.stem}.seeds.npz")
 
 
 def check_loadable(model: keras.Model, context: str, classes: bool = True) -> None:
@@ -66,10 +80,21 @@ def load_model(path: Path) -> keras.Model:
     if not path.is_file():
         raise ValueError(f"{path} is missing")
     try:
-        return keras.saving.load_model(path, compile=False, safe_mode=True)
+        model = keras.saving.load_model(path, compile=False, safe_mode=True)
     except Exception as e:  # Keras raises many types for bad files; name the file, keep the reason
         reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise ValueError(f"{path} cannot be loaded as a Keras model: {reason[:300]}") from None
+    states = _seed_states(model)
+    if states and _seeds_file(path).is_file():  # saves before 2026-12-24 have none: the loaded draws stand
+        arrays = saving.load_npz(_seeds_file(path))
+        saved = [arrays.get(f"arr_{i}") for i in range(len(states))]
+        if len(arrays) != len(states) or any(
+            a is None or a.shape != tuple(s.shape) for a, s in zip(saved, states, strict=True)
+        ):
+            raise ValueError(f"{_seeds_file(path)} does not fit the model in {path.name}")
+        for state, value in zip(states, saved, strict=True):
+            state.assign(value)
+    return model
 
 
 def optimizer_arrays(prefix: str, optimizer: keras.optimizers.Optimizer) -> dict[str, np.ndarray]:
