@@ -150,3 +150,31 @@ def test_saves_written_by_version_0_1_still_load_and_train(name: str, tmp_path: 
     again = load_agent(tmp_path / "again")
     assert again.num_timesteps == agent.num_timesteps
     np.testing.assert_array_equal(again.predict(obs), agent.predict(obs))
+
+
+def test_a_critic_with_swapped_inputs_or_a_subclassed_model_is_refused_naming_the_fix() -> None:
+    from agents import DDPG
+
+    class Swapped(DDPG):
+        def build_critic(self) -> keras.Model:
+            obs, act = keras.Input(self.observation_space.shape), keras.Input(self.action_space.shape)
+            joined = keras.layers.Concatenate()([obs, act])
+            return keras.Model([act, obs], keras.layers.Dense(1)(joined))
+
+    with pytest.raises(ValueError, match=r"shapes \[\(1,\), \(3,\)\]; expected \[observations, actions\]"):
+        Swapped("Pendulum-v1", seed=0)
+
+    class Subclassed(keras.Model):
+        def __init__(self) -> None:
+            super().__init__()
+            self.out = keras.layers.Dense(2)
+
+        def call(self, x):
+            return self.out(x)
+
+    class SubclassedDQN(DQN):
+        def build_q_network(self) -> keras.Model:
+            return Subclassed()
+
+    with pytest.raises(ValueError, match=r"no defined inputs: build it functionally, keras.Model\(inputs"):
+        SubclassedDQN("CartPole-v1", seed=0)

@@ -153,6 +153,13 @@ class DDPG(OffPolicyAgent):
             shape = tuple(critic.outputs[0].shape)
             if shape[1:] != (1,):
                 raise ValueError(f"the critic {critic.name!r} outputs shape {shape}, expected (None, 1)")
+            given = [tuple(x.shape[1:]) for x in critic.inputs]  # a list in this order: a dict's are sorted
+            wanted = [self.observation_space.shape, self.action_space.shape]
+            if given != wanted:
+                raise ValueError(
+                    f"the critic {critic.name!r} takes inputs of shapes {given}; expected [observations, "
+                    f"actions] of shapes {wanted}, in that order"
+                )
 
     def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
         critic_variables = [v for critic in self.critics for v in critic.trainable_variables]

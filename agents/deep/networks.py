@@ -157,9 +157,12 @@ def check_model(model: Any, what: str, n_inputs: int) -> None:
     except (AttributeError, ValueError):
         inputs = outputs = None
     if not inputs or not outputs:
-        raise ValueError(
-            f"the {what} has no defined inputs: start a keras.Sequential with keras.Input(shape=...)"
+        fix = (
+            "start the keras.Sequential with keras.Input(shape=...)"
+            if isinstance(model, keras.Sequential)
+            else "build it functionally, keras.Model(inputs, outputs), not as a subclass of keras.Model"
         )
+        raise ValueError(f"the {what} has no defined inputs: {fix}")
     if len(inputs) != n_inputs or len(outputs) != 1:
         expected = "[observations, actions]" if n_inputs == 2 else "the observations"
         raise ValueError(
