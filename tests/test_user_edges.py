@@ -165,17 +165,28 @@ def test_an_activation_keras_cannot_name_is_refused_when_the_agent_is_built(tmp_
     np.testing.assert_array_equal(again.predict(obs), agent.predict(obs))
 
 
-def test_a_regulariser_the_update_would_ignore_and_a_float64_output_are_refused_when_built() -> None:
+def test_weight_regularisers_are_added_to_the_loss_and_a_float64_output_is_refused() -> None:
+    """Keras's fit adds a kernel_regularizer's penalty to the loss; the updates once ignored it."""
+
     def q_network(**options) -> type[DQN]:
         class Custom(DQN):
             def build_q_network(self) -> keras.Model:
                 inputs = keras.Input((4,))
-                return keras.Model(inputs, keras.layers.Dense(2, **options)(inputs))
+                hidden = keras.layers.Dense(16, activation="relu", **options)(inputs)
+                return keras.Model(inputs, keras.layers.Dense(2, **options)(hidden))
 
         return Custom
 
-    with pytest.raises(ValueError, match=r"the Q-network has 1 regularisation loss\(es\).*does not add"):
-        q_network(kernel_regularizer=keras.regularizers.L2(1.0))("CartPole-v1", seed=0)
+    def kernel_norm(agent: DQN) -> float:
+        return float(sum(np.sum(np.square(w)) for w in agent.q_network.get_weights()[::2]))
+
+    plain, strong = (
+        q_network(**options)("CartPole-v1", seed=0, learning_starts=50).learn(400)
+        for options in ({}, {"kernel_regularizer": keras.regularizers.L2(1.0)})
+    )
+    assert kernel_norm(strong) < 0.8 * kernel_norm(plain)  # the penalty pulled the kernels in (9.3 -> 6.1)
+    with pytest.raises(ValueError, match=r"the Q-network has an activity_regularizer"):
+        q_network(activity_regularizer=keras.regularizers.L2(1.0))("CartPole-v1", seed=0)
     with pytest.raises(ValueError, match=r"the Q-network gives float64; end it with a float32 layer"):
         q_network(dtype="float64")("CartPole-v1", seed=0)
 

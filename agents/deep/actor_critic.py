@@ -186,7 +186,7 @@ class ActorCritic(Agent):
                 per_step = tf.where(tf.abs(error) < 1.0, 0.5 * tf.square(error), tf.abs(error) - 0.5)
             else:
                 per_step = 0.5 * tf.square(error)
-            critic_loss = tf.reduce_mean(per_step)
+            critic_loss = tf.reduce_mean(per_step) + networks.penalty(self.critic)
         critic_grads = critic_tape.gradient(critic_loss, self.critic.trainable_variables)
 
         if c.normalize_advantages:
@@ -205,6 +205,7 @@ class ActorCritic(Agent):
                 log_prob = gaussian_log_prob(out, log_std, flat_actions)
                 entropy = tf.reduce_mean(gaussian_entropy(log_std))
             actor_loss = -tf.reduce_mean(advantages * log_prob) - c.entropy_coef * entropy
+            actor_loss += networks.penalty(self.actor)  # regularisers, as Keras's fit adds them
         actor_grads = actor_tape.gradient(actor_loss, self.actor_variables)
 
         if c.clip_jointly:  # SB3's one optimiser: one norm over both networks' gradients

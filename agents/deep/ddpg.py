@@ -209,12 +209,13 @@ class DDPG(OffPolicyAgent):
             y = self.td_targets(rewards[i], next_obs[i], terminated[i])
             with tf.GradientTape() as tape:
                 q = critic([obs[i], actions[i]], training=True)[:, 0]
-                critic_loss = tf.reduce_mean(tf.square(y - q))
+                critic_loss = tf.reduce_mean(tf.square(y - q)) + networks.penalty(critic)
             grads = tape.gradient(critic_loss, critic.trainable_variables)
             networks.apply_gradients(critic_optimizer, grads, critic.trainable_variables)
 
             with tf.GradientTape() as tape:
-                actor_loss = -tf.reduce_mean(critic([obs[i], actor(obs[i], training=True)], training=False))
+                q_of_policy = critic([obs[i], actor(obs[i], training=True)], training=False)
+                actor_loss = -tf.reduce_mean(q_of_policy) + networks.penalty(actor)
             grads = tape.gradient(actor_loss, actor.trainable_variables)
             networks.apply_gradients(actor_optimizer, grads, actor.trainable_variables)
 

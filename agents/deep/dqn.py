@@ -194,7 +194,7 @@ class DQN(OffPolicyAgent):
             y = dqn_targets(rewards[i], terminated[i], next_q_target, next_q_online, gamma=c.gamma)
             with tf.GradientTape() as tape:
                 q_taken = networks.select(online(obs[i], training=True), actions[i])
-                loss = huber(tf.stop_gradient(y), q_taken)
+                loss = huber(tf.stop_gradient(y), q_taken) + networks.penalty(online)
             grads = tape.gradient(loss, online.trainable_variables)
             networks.apply_gradients(optimizer, grads, online.trainable_variables)
             total_loss += loss

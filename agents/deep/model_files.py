@@ -30,7 +30,7 @@ def save_model(model: keras.Model, path: Path) -> None:
 
 def _seed_states(model: keras.Model) -> list[Any]:
     """The state variables of the random-number generators in a model's layers (Dropout, GaussianNoise)."""
-    return [gen.state for layer in _layers(model) for gen in getattr(layer, "_seed_generators", [])]
+    return [gen.state for layer in layers_of(model) for gen in getattr(layer, "_seed_generators", [])]
 
 
 def _seeds_file(path: Path) -> Path:
@@ -42,13 +42,13 @@ def check_loadable(model: keras.Model, context: str, classes: bool = True) -> No
     False), or a layer function (an activation) Keras cannot name: an unregistered Python function,
     `tf.nn.relu`, a lambda. The agents check functions at construction, where DQN's and DDPG's target copies
     would fail inside Keras, and everything at every save."""
-    unregistered = sorted({type(layer).__name__ for layer in _layers(model) if not _loadable(type(layer))})
+    unregistered = sorted({type(layer).__name__ for layer in layers_of(model) if not _loadable(type(layer))})
     if classes and unregistered:
         raise ValueError(
             f"{context}: {unregistered[0]} is not registered with Keras, so the file could not be loaded; "
             "decorate it with @keras.saving.register_keras_serializable()"
         )
-    for layer in _layers(model):
+    for layer in layers_of(model):
         for attr in ("activation", "recurrent_activation"):
             function = getattr(layer, attr, None)
             if not callable(function):
@@ -64,9 +64,9 @@ def check_loadable(model: keras.Model, context: str, classes: bool = True) -> No
                 ) from None
 
 
-def _layers(layer: Any) -> list[Any]:
+def layers_of(layer: Any) -> list[Any]:
     """`layer` and every layer nested in it."""
-    return [layer, *(inner for child in getattr(layer, "layers", []) for inner in _layers(child))]
+    return [layer, *(inner for child in getattr(layer, "layers", []) for inner in layers_of(child))]
 
 
 def _loadable(cls: type) -> bool:

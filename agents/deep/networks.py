@@ -173,11 +173,14 @@ def check_model(model: Any, what: str, n_inputs: int) -> None:
     dtype = keras.backend.standardize_dtype(outputs[0].dtype)
     if dtype != "float32":  # the updates compute in float32: a mixed-precision model ends in a float32 layer
         raise ValueError(f"the {what} gives {dtype}; end it with a float32 layer (dtype='float32')")
-    if model.losses:  # Keras's fit adds them to the loss; these updates do not, so they would do nothing
-        raise ValueError(
-            f"the {what} has {len(model.losses)} regularisation loss(es) (a kernel_regularizer, ...), which "
-            "this agent's update does not add: remove them"
-        )
+    if any(getattr(layer, "activity_regularizer", None) for layer in model_files.layers_of(model)):
+        raise ValueError(f"the {what} has an activity_regularizer, which the updates do not add: remove it")
+
+
+def penalty(model: keras.Model) -> tf.Tensor | float:
+    """The model's weight regularisers (kernel_regularizer, ...) summed, added to its loss as Keras's fit adds
+    them; 0 for a model without (every default network)."""
+    return tf.add_n(model.losses) if model.losses else 0.0
 
 
 def with_last_features(model: keras.Model) -> keras.Model:

@@ -108,6 +108,7 @@ class TD3(DDPG):
                 q_1 = critic_1([obs[i], actions[i]], training=True)[:, 0]
                 q_2 = critic_2([obs[i], actions[i]], training=True)[:, 0]
                 critic_loss = tf.reduce_mean(tf.square(y - q_1)) + tf.reduce_mean(tf.square(y - q_2))
+                critic_loss += networks.penalty(critic_1) + networks.penalty(critic_2)
             grads = tape.gradient(critic_loss, critic_variables)
             networks.apply_gradients(critic_optimizer, grads, critic_variables)
             critic_loss_sum += critic_loss
@@ -115,7 +116,7 @@ class TD3(DDPG):
             if critic_optimizer.iterations % c.policy_delay == 0:
                 with tf.GradientTape() as tape:
                     q_of_policy = critic_1([obs[i], actor(obs[i], training=True)], training=False)
-                    actor_loss = -tf.reduce_mean(q_of_policy)
+                    actor_loss = -tf.reduce_mean(q_of_policy) + networks.penalty(actor)
                 grads = tape.gradient(actor_loss, actor.trainable_variables)
                 networks.apply_gradients(actor_optimizer, grads, actor.trainable_variables)
                 self._update_targets()
