@@ -113,12 +113,11 @@ FOLDER_METADATA = (".DS_Store", "Thumbs.db", "desktop.ini")
 def check_replaceable(path: Path) -> None:
     """Refuse to replace a folder that is not a save: the swap would delete whatever else it holds
     (a train.py run folder's metrics and figures, a user's own files)."""
-    if not path.is_dir() or not any(path.iterdir()):
+    entries = sorted(path.iterdir()) if path.is_dir() else []
+    if not entries:
         return
     strangers = [
-        e.name
-        for e in sorted(path.iterdir())
-        if not (e.is_file() and (e.suffix in SAVE_FILES or e.name in FOLDER_METADATA))
+        e.name for e in entries if not (e.is_file() and (e.suffix in SAVE_FILES or e.name in FOLDER_METADATA))
     ]
     if not (path / "config.json").is_file() or strangers:
         what = f"holds {strangers[0]!r}, which" if strangers else "holds no save (config.json), and its files"

@@ -178,8 +178,9 @@ def run_sweep(
         "options": options,
     }
     keys = [{item.partition("=")[0].strip() for item in plan[name]} for name in ("sets", "grid")]
-    for key in sorted(keys[0] & keys[1]):  # the grid's values would win without a word (old plans resume so)
-        raise ValueError(f"--set {key} and --grid {key}: give one of them")
+    both = sorted(keys[0] & keys[1])  # the grid's values would win without a word (old plans resume so)
+    if both:
+        raise ValueError(f"--set {both[0]} and --grid {both[0]}: give one of them")
     plan_runs(plan)
     out = Path(out) if out is not None else default_out(env, agent, "sweep")
     check_new_out(out)

@@ -42,13 +42,15 @@ def check_loadable(model: keras.Model, context: str, classes: bool = True) -> No
     False), or a layer function (an activation) Keras cannot name: an unregistered Python function,
     `tf.nn.relu`, a lambda. The agents check functions at construction, where DQN's and DDPG's target copies
     would fail inside Keras, and everything at every save."""
-    unregistered = sorted({type(layer).__name__ for layer in layers_of(model) if not _loadable(type(layer))})
-    if classes and unregistered:
+    layers = layers_of(model)
+    checked = layers if classes else []
+    unregistered = sorted({type(layer).__name__ for layer in checked if not _loadable(type(layer))})
+    if unregistered:
         raise ValueError(
             f"{context}: {unregistered[0]} is not registered with Keras, so the file could not be loaded; "
             "decorate it with @keras.saving.register_keras_serializable()"
         )
-    for layer in layers_of(model):
+    for layer in layers:
         for attr in ("activation", "recurrent_activation"):
             function = getattr(layer, attr, None)
             if not callable(function):
