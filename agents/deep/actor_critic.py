@@ -22,7 +22,7 @@ import tensorflow as tf
 
 from agents import saving
 from agents.base import Agent, check_space
-from agents.deep import model_files, networks
+from agents.deep import graph_calls, model_files, networks
 from agents.deep.actor_critic_config import ActorCriticConfig
 from agents.deep.fast_forward import FastForward
 from agents.deep.normalization import ReturnNormalizer, RunningMoments, normalize_observations
@@ -273,8 +273,8 @@ class ActorCritic(Agent):
             what, t = bad
             at = self.num_timesteps - (r.n_steps - t) * r.n_envs
             raise FloatingPointError(f"non-finite {what} from the env at step {at}: training stopped")
-        if self._update_graph is None:
-            self._update_graph = self._update.get_concrete_function()
+        if self._update_graph is None:  # Grappler off: 0.05 s less start-up (agents/deep/graph_calls.py)
+            self._update_graph = graph_calls.without_grappler(self._update.get_concrete_function())
         batch = (r.obs, r.next_obs, r.actions, r.rewards, r.terminated, r.done)
         result = self._update_graph(*(tf.constant(x) for x in batch))
         losses = {k: float(result[k]) for k in ("critic_loss", "actor_loss", "entropy")}
