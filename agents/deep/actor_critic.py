@@ -302,8 +302,7 @@ class ActorCritic(Agent):
 
     # ---- saving ---------------------------------------------------------------------------------------
     def _save(self, folder: Path) -> None:
-        model_files.save_model(self.actor, folder / "actor.keras")
-        model_files.save_model(self.critic, folder / "critic.keras")
+        model_files.save_models({"actor": self.actor, "critic": self.critic}, folder)
         np.savez(
             folder / "optimizers.npz",
             **model_files.optimizer_arrays("actor", self.actor_optimizer),
@@ -325,8 +324,7 @@ class ActorCritic(Agent):
         if "obs_mean" not in state:
             raise ValueError(f"{folder}/state.npz lacks the observation statistics")
         return {
-            "actor": model_files.load_model(folder / "actor.keras"),
-            "critic": model_files.load_model(folder / "critic.keras"),
+            **model_files.load_models(folder, ("actor", "critic")),
             "optimizers": saving.load_npz(folder / "optimizers.npz"),
             "state": state,
         }

@@ -6,6 +6,7 @@ checked against the network it is restored into before anything is assigned, so 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,57 @@ def save_model(model: keras.Model, path: Path) -> None:
     states = _seed_states(model)
     if states:  # Dropout's draws: the .keras file does not keep them, and a load would draw a new seed
         np.savez(_seeds_file(path), *[state.numpy() for state in states])
+
+
+SHARED_FILE = "shared_layers.json"
+"""The layers that are one object in several of a save's models: each `.keras` file holds its own copy."""
+
+
+def save_models(models: dict[str, keras.Model], folder: Path) -> None:
+    """Each model as NAME.keras, and which layers they share (a torso common to an actor and a critic, say)
+    in shared_layers.json, so that `load_models` ties the copies back into one layer and training resumes
+    exactly; without it the loaded networks would train two torsos apart."""
+    for name, model in models.items():
+        save_model(model, folder / f"{name}.keras")
+    owners: dict[int, dict[str, str]] = {}
+    for name, model in models.items():
+        for layer in model.layers:
+            if not isinstance(layer, keras.layers.InputLayer):
+                owners.setdefault(id(layer), {})[name] = layer.name
+    shared = [names for names in owners.values() if len(names) > 1]
+    if shared:
+        saving.write_json(folder / SHARED_FILE, {"shared": shared})
+
+
+def load_models(folder: Path, names: Iterable[str]) -> dict[str, keras.Model]:
+    """What `save_models` wrote: the models, each shared layer one object again (the first model's)."""
+    models = {name: load_model(folder / f"{name}.keras") for name in names}
+    path = folder / SHARED_FILE
+    if not path.is_file():  # nothing shared, or a save older than this file
+        return models
+    swaps: dict[str, dict[str, Any]] = {}
+    try:
+        for group in saving.read_json(path)["shared"]:
+            (owner, name), *copies = group.items()
+            layer = models[owner].get_layer(name)
+            for model, copy_name in copies:
+                copy = models[model].get_layer(copy_name)
+                if not _same_weights(layer, copy):
+                    raise ValueError(f"{model}'s layer {copy_name!r} differs from {owner}'s {name!r}")
+                swaps.setdefault(model, {})[copy_name] = layer
+    except (KeyError, TypeError, AttributeError, ValueError) as e:
+        raise ValueError(f"{path} does not fit the saved models: {e}") from None
+    for model, swap in swaps.items():  # rebuilt on the same layer objects, the shared ones swapped in
+        clone = keras.models.clone_model(
+            models[model], clone_function=lambda layer, s=swap: s.get(layer.name, layer)
+        )
+        models[model] = clone
+    return models
+
+
+def _same_weights(a: Any, b: Any) -> bool:
+    wa, wb = a.get_weights(), b.get_weights()
+    return len(wa) == len(wb) and all(np.array_equal(x, y) for x, y in zip(wa, wb, strict=True))
 
 
 def _seed_states(model: keras.Model) -> list[Any]:

@@ -167,8 +167,7 @@ class OffPolicyAgent(Agent):
 
     # ---- saving ---------------------------------------------------------------------------------------
     def _save(self, folder: Path) -> None:
-        for name in self.networks:
-            model_files.save_model(getattr(self, name), folder / f"{name}.keras")
+        model_files.save_models({name: getattr(self, name) for name in self.networks}, folder)
         targets: dict[str, np.ndarray] = {}
         for name, model in self.target_networks.items():
             targets.update(model_files.weight_arrays(name, model))
@@ -190,7 +189,7 @@ class OffPolicyAgent(Agent):
     @classmethod
     def _read_state(cls, folder: Path) -> dict[str, Any]:
         return {
-            "online": {name: model_files.load_model(folder / f"{name}.keras") for name in cls.networks},
+            "online": model_files.load_models(folder, cls.networks),
             "targets": saving.load_npz(folder / "targets.npz"),
             "optimizers": saving.load_npz(folder / "optimizers.npz"),
             "replay": saving.load_npz(folder / "replay.npz"),
