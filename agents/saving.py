@@ -170,14 +170,23 @@ def _save_at(path: Path) -> Path | None:
 
 
 def atomic_write(path: str | os.PathLike, data: str | bytes) -> None:
-    """Write a file whole or not at all: a temp sibling, then one rename, so a kill leaves the old file."""
+    """Write a file whole or not at all: a temp sibling, fsynced, then one rename, so a kill (or a power cut
+    after the rename) leaves the old file or the new one whole."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
     try:
-        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+        write_synced(tmp, data.encode() if isinstance(data, str) else data)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_synced(path: Path, data: bytes) -> None:
+    """`path.write_bytes(data)`, on the disk before it returns (what a rename over an old file needs)."""
+    with path.open("wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def write_json(path: Path, data: dict[str, Any], allow_nan: bool = False) -> None:

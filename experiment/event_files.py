@@ -21,6 +21,8 @@ import struct
 import time
 from pathlib import Path
 
+from agents import saving
+
 FILE_VERSION = b"brain.Event:2"
 _writers = itertools.count()
 
@@ -208,7 +210,7 @@ def drop_events_past(logdir: Path, step: int) -> None:
             continue
         tmp = logdir / ".rewriting.tmp"  # no "tfevents" in the name: TensorBoard never reads it
         try:
-            tmp.write_bytes(b"".join(record_bytes(r) for r in kept))
+            saving.write_synced(tmp, b"".join(record_bytes(r) for r in kept))
             os.replace(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)

@@ -32,7 +32,9 @@ from experiment.stats import aggregate
 def parse_seeds(text: str) -> list[int]:
     """ "0-4" -> [0, 1, 2, 3, 4]; "1,3,7" -> [1, 3, 7]; the two mixed: "0-2,9"."""
     seeds: list[int] = []
-    for part in filter(None, (p.strip() for p in text.split(","))):
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            raise ValueError(f"--seeds {text!r} has an empty item between commas")
         try:
             if "-" in part[1:]:
                 lo, hi = (int(x) for x in part.split("-", 1))

@@ -13,7 +13,7 @@ def test_parse_seeds() -> None:
     assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
     assert parse_seeds("1,3,7") == [1, 3, 7]
     assert parse_seeds("0-2, 9") == [0, 1, 2, 9]
-    for bad in ("", "a", "4-1", "1,1", "0-"):
+    for bad in ("", "a", "4-1", "1,1", "0-", "1,,2", "1,2,"):
         with pytest.raises(ValueError, match="--seeds"):
             parse_seeds(bad)
 
