@@ -15,6 +15,7 @@ measured in that unit range too (noise_std 0.1 = a tenth of half the range), as 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
@@ -24,7 +25,7 @@ import tensorflow as tf
 
 from agents import config as cfg
 from agents.base import linear_schedule
-from agents.deep import networks
+from agents.deep import bounds, networks
 from agents.deep.noise import make_noise
 from agents.deep.off_policy import OffPolicyAgent
 from agents.replay import Batch
@@ -259,6 +260,20 @@ class DDPG(OffPolicyAgent):
         return np.clip(self.acting_output(obs), self._low, self._high).astype(np.float32)
 
     # ---- saving ---------------------------------------------------------------------------------------
+    def _networks_to_save(self) -> dict[str, keras.Model]:
+        """actor.keras gives the bounded action itself: an actor not bounded by construction is saved with a
+        clip after it (agents/deep/bounds.py), which the load takes off."""
+        models = super()._networks_to_save()
+        if not bounds.is_bounded(self.actor, self._low, self._high):
+            models["actor"] = bounds.with_clip(self.actor, self._low, self._high)
+        return models
+
+    @classmethod
+    def _read_state(cls, folder: Path) -> dict[str, Any]:
+        state = super()._read_state(folder)
+        state["online"]["actor"] = bounds.without_clip(state["online"]["actor"])
+        return state
+
     def _extra_state(self) -> dict[str, np.ndarray]:
         return self._noise.state()
 

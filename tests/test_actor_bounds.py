@@ -1,0 +1,55 @@
+"""A DDPG/TD3 actor.keras gives the bounded action itself, also for a user's actor that is not bounded."""
+
+from __future__ import annotations
+
+import keras
+import numpy as np
+
+from agents import TD3, load_agent
+from agents.deep import bounds, networks
+
+KWARGS = dict(seed=2, learning_starts=50, batch_size=32, buffer_size=1000, hidden=(16,))
+
+
+class LinearActorTD3(TD3):
+    """An actor with a linear output: predict clips it to Pendulum's [-2, 2]."""
+
+    def build_actor(self) -> keras.Model:
+        inputs, x = networks.observation_input(self.observation_space)
+        x = keras.layers.Dense(16, activation="relu")(x)
+        return keras.Model(inputs, keras.layers.Dense(1, name="raw_action")(x), name="actor")
+
+
+def test_an_unbounded_actor_is_saved_clipped_and_loaded_unclipped(tmp_path) -> None:
+    agent = LinearActorTD3("Pendulum-v1", **KWARGS)
+    big = np.full((16, 1), 5.0, np.float32)  # actions far outside [-2, 2]
+    agent.actor.get_layer("raw_action").kernel.assign(big)
+    agent.learn(200)
+    agent.save(tmp_path / "save")
+    agent.learn(200)
+
+    obs = np.random.default_rng(0).uniform(-1, 1, (64, 3)).astype(np.float32)
+    plain = keras.saving.load_model(tmp_path / "save" / "actor.keras", safe_mode=True)
+    raw = np.asarray(plain(obs))
+    assert raw.min() >= -2.0 and raw.max() <= 2.0 and np.abs(raw).max() == 2.0  # clipped, some at a bound
+
+    loaded = load_agent(tmp_path / "save")
+    assert [layer.name for layer in loaded.actor.layers if layer.name in bounds.CLIP_LAYERS] == []
+    assert loaded.predict(obs).shape == raw.shape and np.allclose(raw, loaded.predict(obs), atol=1e-5)
+    loaded.learn(200)  # the unclipped actor trains on, as it did before the save: the resume is exact
+    before, after = agent.actor.weights + agent.critic.weights, loaded.actor.weights + loaded.critic.weights
+    assert all(np.array_equal(a.numpy(), b.numpy()) for a, b in zip(before, after, strict=True))
+
+
+def test_the_preset_actor_is_bounded_by_construction_and_saved_as_it_is(tmp_path) -> None:
+    agent = TD3("Pendulum-v1", **KWARGS)
+    low, high = agent.action_space.low, agent.action_space.high
+    assert bounds.is_bounded(agent.actor, low, high)
+    assert not bounds.is_bounded(LinearActorTD3("Pendulum-v1", **KWARGS).actor, low, high)
+    inputs = keras.Input((3,))
+    unit = keras.layers.Dense(1, activation="tanh")(inputs)  # [-1, 1] is within [-2, 2]; times 3 it is not
+    assert bounds.is_bounded(keras.Model(inputs, unit), low, high)
+    assert not bounds.is_bounded(keras.Model(inputs, keras.layers.Rescaling(3.0)(unit)), low, high)
+    agent.save(tmp_path / "save")
+    plain = keras.saving.load_model(tmp_path / "save" / "actor.keras", safe_mode=True)
+    assert [layer.name for layer in plain.layers] == [layer.name for layer in agent.actor.layers]
