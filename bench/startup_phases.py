@@ -49,7 +49,7 @@ def phases(steps: int, jit: bool, threads: int) -> dict[str, float]:
     import tensorflow as tf
 
     from agents import make_agent
-    from agents.deep import actor_critic, fast_forward
+    from agents.deep import actor_critic, fast_forward, graph_calls
 
     out: dict[str, float] = {}
     cls, ff = actor_critic.ActorCritic, fast_forward.FastForward
@@ -67,7 +67,7 @@ def phases(steps: int, jit: bool, threads: int) -> dict[str, float]:
             model._update_step, input_signature=signature, autograph=False, jit_compile=True
         )
     with _clock(out, "trace"):
-        model._update_graph = model._update.get_concrete_function()
+        model._update_graph = graph_calls.without_grappler(model._update.get_concrete_function())
     with _clock(out, "first_rollout_and_call"):
         model.learn(model.config.n_steps * model.config.n_envs)  # one rollout and the update's first call
     r = model.rollout

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import keras
 import numpy as np
 
@@ -34,6 +36,9 @@ def test_an_unbounded_actor_is_saved_clipped_and_loaded_unclipped(tmp_path) -> N
     assert raw.min() >= -2.0 and raw.max() <= 2.0 and np.abs(raw).max() == 2.0  # clipped, some at a bound
 
     loaded = load_agent(tmp_path / "save")
+    assert json.loads((tmp_path / "save" / bounds.CLIP_FILE).read_text()) == {
+        "layers": list(bounds.CLIP_LAYERS)
+    }
     assert [layer.name for layer in loaded.actor.layers if layer.name in bounds.CLIP_LAYERS] == []
     assert loaded.predict(obs).shape == raw.shape and np.allclose(raw, loaded.predict(obs), atol=1e-5)
     loaded.learn(200)  # the unclipped actor trains on, as it did before the save: the resume is exact
@@ -53,3 +58,29 @@ def test_the_preset_actor_is_bounded_by_construction_and_saved_as_it_is(tmp_path
     agent.save(tmp_path / "save")
     plain = keras.saving.load_model(tmp_path / "save" / "actor.keras", safe_mode=True)
     assert [layer.name for layer in plain.layers] == [layer.name for layer in agent.actor.layers]
+
+
+def test_what_a_bound_cannot_be_read_from_and_the_clip_is_exact_at_awkward_bounds() -> None:
+    low, high = np.array([-2.0], np.float32), np.array([2.0], np.float32)
+    inputs = keras.Input((3,))
+    tanh = keras.layers.Dense(1, activation="tanh")(inputs)
+    rescale = keras.layers.Rescaling(10.0)  # called twice: on the tanh branch, then on a linear output
+    rescale(tanh)
+    linear = keras.layers.Dense(1)(inputs)
+    assert not bounds.is_bounded(keras.Model(inputs, rescale(linear)), low, high)
+    half = keras.layers.Rescaling(2.0, dtype="mixed_bfloat16")(tanh)  # bfloat16 rounding may cross a bound
+    assert not bounds.is_bounded(keras.Model(inputs, half), low, high)
+
+    # bounds where fl32(high - low) + low rounds above high (an ulp), and a user layer named like the clip
+    rng = np.random.default_rng(0)
+    pairs = (np.sort(rng.uniform(-3, 3, 2)).astype(np.float32) for _ in range(2000))
+    lo, hi = next((lo, hi) for lo, hi in pairs if np.float32(np.float32(hi - lo) + lo) > hi)
+    low, high = np.array([lo, 0.0709], np.float32), np.array([hi, 2.7028], np.float32)
+    taken = keras.layers.Dense(2, name="from_unit_box")(keras.layers.Dense(4)(inputs))
+    model = keras.Model(inputs, taken)
+    names = bounds.clip_names(model)
+    assert names == ["to_unit_box", "clip_unit_box", "from_unit_box_1"]
+    clipped = bounds.with_clip(model, low, high, names)
+    out = np.asarray(clipped(np.random.default_rng(0).normal(0, 100, (256, 3)).astype(np.float32)))
+    assert (out >= low).all() and (out <= high).all() and (out == low).any()
+    assert bounds.without_clip(clipped, names, "a test").layers[-1] is model.layers[-1]

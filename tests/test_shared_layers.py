@@ -92,3 +92,36 @@ def test_a_save_without_sharing_writes_no_record_and_a_bad_record_is_refused(tmp
     record.write_text(json.dumps({"shared": [{"actor": "torso", "critic": "no_such_layer"}]}))
     with pytest.raises(ValueError, match="shared_layers.json does not fit the saved models"):
         load_agent(tmp_path / "save")
+
+
+def test_a_record_tying_weightless_layers_of_other_kinds_is_refused(tmp_path) -> None:
+    """The actor's Rescaling and the critic's Concatenate hold no weights: equal weights prove nothing."""
+    agent = SharedEncoderDDPG("Pendulum-v1", seed=0, hidden=(16,))
+    agent.save(tmp_path / "save")
+    concat = next(layer.name for layer in agent.critic.layers if isinstance(layer, keras.layers.Concatenate))
+    rescale = next(layer.name for layer in agent.actor.layers if isinstance(layer, keras.layers.Rescaling))
+    record = tmp_path / "save" / "shared_layers.json"
+    record.write_text(json.dumps({"shared": [{"actor": rescale, "critic": concat}]}))
+    with pytest.raises(ValueError, match="shared_layers.json does not fit the saved models.*not a copy"):
+        load_agent(tmp_path / "save")
+
+
+class NestedShareAC(ActorCritic):
+    """The critic uses a layer that sits inside the actor's nested body model."""
+
+    def build_actor(self) -> keras.Model:
+        inputs, x = self.observation_input()
+        self.torso = keras.layers.Dense(8, activation="tanh", name="torso")
+        body_in = keras.Input((4,))
+        body = keras.Model(body_in, self.torso(body_in), name="body")
+        return keras.Model(inputs, keras.layers.Dense(2, name="logits")(body(x)), name="actor")
+
+    def build_critic(self) -> keras.Model:
+        inputs, x = self.observation_input()
+        return keras.Model(inputs, keras.layers.Dense(1, name="value")(self.torso(x)), name="critic")
+
+
+def test_sharing_from_inside_a_nested_model_is_saved_with_a_warning(tmp_path) -> None:
+    with pytest.warns(UserWarning, match=r"shared between \['actor', 'critic'\] from inside a nested model"):
+        NestedShareAC("CartPole-v1", seed=0).save(tmp_path / "save")
+    assert load_agent(tmp_path / "save").num_timesteps == 0

@@ -6,6 +6,7 @@ checked against the network it is restored into before anything is assigned, so 
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -36,15 +37,31 @@ SHARED_FILE = "shared_layers.json"
 def save_models(models: dict[str, keras.Model], folder: Path) -> None:
     """Each model as NAME.keras, and which layers they share (a torso common to an actor and a critic, say)
     in shared_layers.json, so that `load_models` ties the copies back into one layer and training resumes
-    exactly; without it the loaded networks would train two torsos apart."""
+    exactly; without it the loaded networks would train two torsos apart. A layer shared from inside a
+    nested model is not tied: a warning says so, as the save is still good."""
     for name, model in models.items():
         save_model(model, folder / f"{name}.keras")
-    owners: dict[int, dict[str, str]] = {}
+    top: dict[int, dict[str, str]] = {}
+    anywhere: dict[int, set[str]] = {}
     for name, model in models.items():
         for layer in model.layers:
             if not isinstance(layer, keras.layers.InputLayer):
-                owners.setdefault(id(layer), {})[name] = layer.name
-    shared = [names for names in owners.values() if len(names) > 1]
+                top.setdefault(id(layer), {})[name] = layer.name
+        for layer in layers_of(model)[1:]:
+            if not isinstance(layer, keras.layers.InputLayer):  # two models may start from one Input
+                anywhere.setdefault(id(layer), set()).add(name)
+    shared = [names for names in top.values() if len(names) > 1]
+    tied = {  # what tying a shared top-level layer ties: it and everything inside it
+        id(inner) for names in shared for model, name in names.items()
+        for inner in layers_of(models[model].get_layer(name))
+    }  # fmt: skip
+    nested = [key for key, owners in anywhere.items() if len(owners) > 1 and key not in tied]
+    if nested:
+        warnings.warn(
+            f"{len(nested)} layer(s) shared between {sorted(set().union(*(anywhere[k] for k in nested)))} "
+            "from inside a nested model: a load gives each network its own copy",
+            stacklevel=3,
+        )
     if shared:
         saving.write_json(folder / SHARED_FILE, {"shared": shared})
 
@@ -62,20 +79,23 @@ def load_models(folder: Path, names: Iterable[str]) -> dict[str, keras.Model]:
             layer = models[owner].get_layer(name)
             for model, copy_name in copies:
                 copy = models[model].get_layer(copy_name)
-                if not _same_weights(layer, copy):
-                    raise ValueError(f"{model}'s layer {copy_name!r} differs from {owner}'s {name!r}")
+                if not _same_layer(layer, copy):
+                    raise ValueError(f"{model}'s layer {copy_name!r} is not a copy of {owner}'s {name!r}")
                 swaps.setdefault(model, {})[copy_name] = layer
+        for model, swap in swaps.items():  # rebuilt on the same layer objects, the shared ones swapped in
+            models[model] = keras.models.clone_model(
+                models[model], clone_function=lambda layer, s=swap: s.get(layer.name, layer)
+            )
     except (KeyError, TypeError, AttributeError, ValueError) as e:
         raise ValueError(f"{path} does not fit the saved models: {e}") from None
-    for model, swap in swaps.items():  # rebuilt on the same layer objects, the shared ones swapped in
-        clone = keras.models.clone_model(
-            models[model], clone_function=lambda layer, s=swap: s.get(layer.name, layer)
-        )
-        models[model] = clone
     return models
 
 
-def _same_weights(a: Any, b: Any) -> bool:
+def _same_layer(a: Any, b: Any) -> bool:
+    """Whether b is a's saved copy: the same class, configuration (but the name) and weights."""
+    config_a, config_b = dict(a.get_config(), name=None), dict(b.get_config(), name=None)
+    if type(a) is not type(b) or config_a != config_b:
+        return False
     wa, wb = a.get_weights(), b.get_weights()
     return len(wa) == len(wb) and all(np.array_equal(x, y) for x, y in zip(wa, wb, strict=True))
 
