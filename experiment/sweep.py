@@ -31,6 +31,8 @@ from experiment.stats import aggregate
 
 def parse_seeds(text: str) -> list[int]:
     """ "0-4" -> [0, 1, 2, 3, 4]; "1,3,7" -> [1, 3, 7]; the two mixed: "0-2,9"."""
+    if not text.strip():
+        raise ValueError(f"--seeds {text!r} names no seed")
     seeds: list[int] = []
     for part in (p.strip() for p in text.split(",")):
         if not part:
@@ -45,8 +47,6 @@ def parse_seeds(text: str) -> list[int]:
                 seeds.append(int(part))
         except ValueError:
             raise ValueError(f"--seeds {text!r}: use a range such as 0-4 or a list such as 1,3,7") from None
-    if not seeds:
-        raise ValueError(f"--seeds {text!r} names no seed")
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds {text!r} names a seed twice")
     if min(seeds) < 0:

@@ -10,10 +10,13 @@ it would stop the gradient outside the bounds).
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import keras
 import numpy as np
+
+from agents import saving
 
 CLIP_FILE = "actor_clip.json"
 CLIP_LAYERS = ("to_unit_box", "clip_unit_box", "from_unit_box")
@@ -86,8 +89,8 @@ def with_clip(model: keras.Model, low: np.ndarray, high: np.ndarray, names: list
     for i in range(len(width)):
         while np.float32(width[i] + low32[i]) > high32[i]:
             width[i] = np.nextafter(width[i], np.float32(0))
-    inverse = np.where(width > 0, 1.0 / np.where(width > 0, width, 1.0), 0.0)  # a fixed action: always low
-    unit = keras.layers.Rescaling((inverse).tolist(), offset=(-low32 * inverse).tolist(), name=names[0],
+    inverse = 1.0 / width  # > 0: DDPG refuses a Box whose high is not above its low
+    unit = keras.layers.Rescaling(inverse.tolist(), offset=(-low32 * inverse).tolist(), name=names[0],
                                   dtype="float32")(model.outputs[0])  # fmt: skip
     unit = keras.layers.ReLU(max_value=1.0, name=names[1], dtype="float32")(unit)
     out = keras.layers.Rescaling(width.tolist(), offset=low32.tolist(), name=names[2], dtype="float32")(unit)
@@ -105,3 +108,21 @@ def without_clip(model: keras.Model, names: Any, source: str) -> keras.Model:
     ):
         raise ValueError(f"{source} names a clip the saved actor does not end in")
     return keras.Model(model.inputs, model.get_layer(names[0]).input, name=model.name)
+
+
+def actor_to_save(actor: keras.Model, low: np.ndarray, high: np.ndarray, folder: Path) -> keras.Model:
+    """The actor as actor.keras holds it: itself when bounded by construction, else with a clip after it,
+    whose layer names CLIP_FILE in `folder` records for the load."""
+    if is_bounded(actor, low, high):
+        return actor
+    names = clip_names(actor)
+    saving.write_json(folder / CLIP_FILE, {"layers": names})
+    return with_clip(actor, low, high, names)
+
+
+def loaded_actor(actor: keras.Model, folder: Path) -> keras.Model:
+    """The actor a save in `folder` was trained as: without the clip its CLIP_FILE names, if it has one."""
+    record = folder / CLIP_FILE
+    if not record.is_file():
+        return actor
+    return without_clip(actor, saving.read_json(record).get("layers"), str(record))

@@ -24,7 +24,6 @@ import numpy as np
 import tensorflow as tf
 
 from agents import config as cfg
-from agents import saving
 from agents.base import linear_schedule
 from agents.deep import bounds, networks
 from agents.deep.noise import make_noise
@@ -261,32 +260,17 @@ class DDPG(OffPolicyAgent):
         return np.clip(self.acting_output(obs), self._low, self._high).astype(np.float32)
 
     # ---- saving ---------------------------------------------------------------------------------------
-    def _clip_in_file(self) -> list[str] | None:
-        """The names of the clip actor.keras ends in (agents/deep/bounds.py); None for a bounded actor."""
-        bounded = bounds.is_bounded(self.actor, self._low, self._high)
-        return None if bounded else bounds.clip_names(self.actor)
-
-    def _networks_to_save(self) -> dict[str, keras.Model]:
+    def _networks_to_save(self, folder: Path) -> dict[str, keras.Model]:
         """actor.keras gives the bounded action itself: an actor not bounded by construction is saved with a
-        clip after it, which actor_clip.json names and the load takes off."""
-        models, names = super()._networks_to_save(), self._clip_in_file()
-        if names:
-            models["actor"] = bounds.with_clip(self.actor, self._low, self._high, names)
+        clip after it, which the load takes off (agents/deep/bounds.py)."""
+        models = super()._networks_to_save(folder)
+        models["actor"] = bounds.actor_to_save(self.actor, self._low, self._high, folder)
         return models
-
-    def _save(self, folder: Path) -> None:
-        super()._save(folder)
-        names = self._clip_in_file()
-        if names:
-            saving.write_json(folder / bounds.CLIP_FILE, {"layers": names})
 
     @classmethod
     def _read_state(cls, folder: Path) -> dict[str, Any]:
         state = super()._read_state(folder)
-        record = folder / bounds.CLIP_FILE
-        if record.is_file():
-            names = saving.read_json(record).get("layers")
-            state["online"]["actor"] = bounds.without_clip(state["online"]["actor"], names, str(record))
+        state["online"]["actor"] = bounds.loaded_actor(state["online"]["actor"], folder)
         return state
 
     def _extra_state(self) -> dict[str, np.ndarray]:

@@ -167,7 +167,7 @@ class OffPolicyAgent(Agent):
 
     # ---- saving ---------------------------------------------------------------------------------------
     def _save(self, folder: Path) -> None:
-        model_files.save_models(self._networks_to_save(), folder)
+        model_files.save_models(self._networks_to_save(folder), folder)
         targets: dict[str, np.ndarray] = {}
         for name, model in self.target_networks.items():
             targets.update(model_files.weight_arrays(name, model))
@@ -179,8 +179,9 @@ class OffPolicyAgent(Agent):
         np.savez(folder / "replay.npz", **self.replay_buffer.state())
         np.savez(folder / "state.npz", **self._extra_state())
 
-    def _networks_to_save(self) -> dict[str, keras.Model]:
-        """The online networks as their files hold them (DDPG's actor gains a clip when not bounded)."""
+    def _networks_to_save(self, folder: Path) -> dict[str, keras.Model]:
+        """The online networks as their files hold them; a subclass may write what goes with them into
+        `folder` (DDPG's actor gains a clip when not bounded, and its record)."""
         return {name: getattr(self, name) for name in self.networks}
 
     def _extra_state(self) -> dict[str, np.ndarray]:
