@@ -91,7 +91,8 @@ class Agent:
     registry: ClassVar[dict[str, type[Agent]]] = {}
     """Every Agent class by name (a save's tag), so load_agent finds a user's subclass once imported."""
     retired_hyperparameters: ClassVar[dict[str, Any]] = {}
-    """Names an older version saved and this one dropped, with the value whose behaviour was kept."""
+    added_hyperparameters: ClassVar[dict[str, Any]] = {}
+    """Names a version dropped, and names added since older saves, with the values they behaved by."""
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -268,10 +269,9 @@ class Agent:
         saving.check_space_fits("action", config["action_space"], env.action_space)
         episodes = saving.load_npz(folder / "episodes.npz", ("returns", "lengths"))
         state = cls._read_state(folder)
-        hyperparameters = dict(config["hyperparameters"])
-        for name, kept in cls.retired_hyperparameters.items():
-            if name in hyperparameters and hyperparameters.pop(name) != kept:
-                raise ValueError(f"the save at {folder} uses {name}, which this version no longer has")
+        hyperparameters = cfg.from_save(
+            config["hyperparameters"], cls.retired_hyperparameters, cls.added_hyperparameters, folder
+        )
         agent = cls(env, seed=config.get("seed"), **hyperparameters)
         agent.num_timesteps = int(config["num_timesteps"])
         agent.episode_returns = [float(x) for x in episodes["returns"]]

@@ -149,3 +149,16 @@ def activation(owner: str, name: str) -> None:
         keras.activations.get(name)
     except ValueError:
         raise ValueError(f"{owner}: activation={name!r} is not a Keras activation") from None
+
+
+def from_save(
+    hyperparameters: dict[str, Any], retired: dict[str, Any], added: dict[str, Any], folder: object
+) -> dict[str, Any]:
+    """A save's hyperparameters as this version reads them. `retired`: names an older version saved and this
+    one dropped, each with the value whose behaviour was kept (any other value is refused). `added`: names
+    added since, each with the value an older save, which lacks the name, behaved by."""
+    read = {**{k: v for k, v in added.items() if k not in hyperparameters}, **hyperparameters}
+    for name, kept in retired.items():
+        if name in read and read.pop(name) != kept:
+            raise ValueError(f"the save at {folder} uses {name}, which this version no longer has")
+    return read

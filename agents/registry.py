@@ -109,11 +109,26 @@ def preset_envs(name: str) -> list[str]:
     return list(_presets(_check_name(name)))
 
 
+def with_overrides(preset_hyperparameters: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """A preset's hyperparameters, then the user's `overrides`.
+
+    A length the user sets is that length: a preset's `X_per_state` lengthens `X_steps` to max(X_steps,
+    X_per_state x states) (epsilon's decay, say), so an override of `X_steps` alone drops the preset's
+    `X_per_state`. Otherwise `epsilon_decay_steps=0` would not keep epsilon constant, as the contract says.
+    """
+    merged = {**preset_hyperparameters, **overrides}
+    for key in preset_hyperparameters:
+        stem = key.removesuffix("_per_state")
+        if stem != key and f"{stem}_steps" in overrides and key not in overrides:
+            merged[key] = 0.0
+    return merged
+
+
 def make_agent(name: str, env: gym.Env | str, *, seed: int | None = None, **overrides: Any) -> Agent:
     """The agent `name` on `env` with the project's tuned preset for that env id, then `overrides`."""
     cls = agent_class(name)
     env = make_env(env)
-    hyperparameters = {**preset(name, env_id(env))["hyperparameters"], **overrides}
+    hyperparameters = with_overrides(preset(name, env_id(env))["hyperparameters"], overrides)
     return cls(env, seed=seed, **hyperparameters)
 
 

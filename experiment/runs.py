@@ -23,7 +23,15 @@ from agents import config as cfg
 from agents import saving
 from agents.base import read_config
 from agents.evaluation import evaluate
-from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset, preset_timesteps
+from agents.registry import (
+    CLASSES,
+    agent_name,
+    is_tabular,
+    load_agent,
+    preset,
+    preset_timesteps,
+    with_overrides,
+)
 from experiment import figures, folder_lock, maze_figures
 from experiment.exact import exact_check, exact_line
 from experiment.inputs import UsageError, make_env, positive_count
@@ -160,7 +168,7 @@ def check_spec(spec: RunSpec) -> None:
     env = make_env(spec.env, spec.env_kwargs)
     env.close()
     cls.check_spaces(env.observation_space, env.action_space)
-    hyperparameters = {**preset(spec.agent, spec.env)["hyperparameters"], **spec.hyperparameters}
+    hyperparameters = with_overrides(preset(spec.agent, spec.env)["hyperparameters"], spec.hyperparameters)
     cfg.make_config(cls.Config, cls.__name__, hyperparameters)
 
 
@@ -175,7 +183,7 @@ def start_run(
     check_new_out(out)
     env = make_env(spec.env, spec.env_kwargs)
     timesteps = spec.timesteps or preset_timesteps(entry, env) or DEFAULT_TIMESTEPS
-    learner = cls(env, seed=spec.seed, **{**entry["hyperparameters"], **spec.hyperparameters})
+    learner = cls(env, seed=spec.seed, **with_overrides(entry["hyperparameters"], spec.hyperparameters))
     every = max(1, timesteps // 10) if spec.eval_every is None else spec.eval_every
     settled = dataclasses.replace(
         spec,

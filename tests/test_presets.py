@@ -80,3 +80,25 @@ def test_train_without_timesteps_trains_the_preset_budget_of_the_map(tmp_path):
     result = start_run(spec, tmp_path / "run", verbose=False)
     assert result["num_timesteps"] == 200 * 392
     assert result["mean_return"] == 93.0  # the default maze's optimum (tests/test_tabular.py)
+
+
+@pytest.mark.parametrize("decay", [0, 1000])
+def test_an_epsilon_decay_the_user_sets_is_that_length_on_a_preset(decay: int, tmp_path):
+    """The RobotMaze presets lengthen epsilon's decay to 150 x states; a user's `epsilon_decay_steps` wins
+    (the contract: linear over that many env steps, 0 keeps epsilon_start), by make_agent and train.py."""
+    import envs  # noqa: F401 - registers RobotMaze-v0
+    from experiment.runs import RunSpec, start_run
+
+    overrides = {"epsilon_start": 0.5, "epsilon_end": 0.1, "epsilon_decay_steps": decay}
+    agent = make_agent("q-learning", "RobotMaze-v0", seed=0, **overrides)
+    assert agent.hyperparameters["epsilon_decay_per_state"] == 0.0
+    agent.num_timesteps = 20_000
+    assert agent.epsilon == pytest.approx(0.5 if decay == 0 else 0.1, abs=1e-12)
+    both = make_agent("q-learning", "RobotMaze-v0", epsilon_decay_steps=decay, epsilon_decay_per_state=10.0)
+    assert both.hyperparameters["epsilon_decay_per_state"] == 10.0  # set together: both as given
+    spec = RunSpec(
+        "q-learning", "RobotMaze-v0", hyperparameters=overrides, timesteps=10, eval_every=0, episodes=1
+    )
+    run = start_run(spec, tmp_path / "run", verbose=False)  # train.py's path
+    assert run["hyperparameters"]["epsilon_decay_per_state"] == 0.0
+    assert run["hyperparameters"]["epsilon_decay_steps"] == decay

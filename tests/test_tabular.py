@@ -142,12 +142,18 @@ def test_softmax_and_inverse_cdf_draw() -> None:
     assert [draw(probs, u) for u in (0.0, 0.24, 0.25, 0.49, 0.5, 0.99)] == [0, 0, 1, 1, 2, 2]
 
 
-@pytest.mark.parametrize(("credit", "factor"), [("plain", 1.0), ("inverse", 0.5)])
-def test_actor_critic_update_is_the_books_rule(credit: str, factor: float) -> None:
+PI_RIGHT = float(softmax(np.array([-3.0, 3.0, -3.0, -3.0]))[1])  # 0.9926
+
+
+@pytest.mark.parametrize(
+    ("credit", "floor", "factor"),
+    [("plain", 0.0, 1.0), ("inverse", 0.0, 1.0 - PI_RIGHT), ("inverse", 0.5, 0.5)],
+)
+def test_actor_critic_update_is_the_books_rule(credit: str, floor: float, factor: float) -> None:
     """One step by hand on the map "SG": right reaches the goal, delta = 100 + 0 - V(S) = 100.
 
-    V(s) += alpha delta; p(s,a) += beta delta c with c = 1 ("plain") or max(1 - pi(s,a), 1/2) ("inverse"),
-    the floor 1/2 here because the preferences make "right" all but certain.
+    V(s) += alpha delta; p(s,a) += beta delta c with c = 1 ("plain") or 1 - pi(s,a) ("inverse"); with
+    inverse_credit_floor (the RobotMaze preset's 1/2), max(1 - pi(s,a), floor).
     """
     agent = TabularActorCritic(
         gym.make("RobotMaze-v0", desc=["SG"]),
@@ -156,13 +162,14 @@ def test_actor_critic_update_is_the_books_rule(credit: str, factor: float) -> No
         critic_learning_rate=0.25,
         gamma=0.9,
         credit=credit,
+        inverse_credit_floor=floor,
     )
-    agent.preferences[0] = [-30.0, 30.0, -30.0, -30.0]
+    agent.preferences[0] = [-3.0, 3.0, -3.0, -3.0]
     agent.values[1] = 7.0  # the goal's value must not be bootstrapped from: its step terminates
     agent.learn(1)
-    assert agent.episode_returns == [100.0]
+    assert agent.episode_returns == [100.0]  # right was drawn (pi 0.9926)
     assert agent.values[0] == pytest.approx(0.25 * 100)
-    assert agent.preferences[0, 1] == pytest.approx(30.0 + 0.5 * 100 * factor)
+    assert agent.preferences[0, 1] == pytest.approx(3.0 + 0.5 * 100 * factor, rel=1e-12)
 
 
 def _force_right(agent) -> None:

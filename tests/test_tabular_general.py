@@ -6,6 +6,8 @@ of seeds 1000-1039 with at most 48 states, so that each run takes well under a s
 
 from __future__ import annotations
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -110,9 +112,12 @@ def test_new_fields_are_validated_by_name(cls: type, field: str, value: float) -
         cls(gym.make("RobotMaze-v0"), **{field: value})
 
 
-def test_inverse_credit_is_floored_so_a_near_certain_action_can_be_unlearned() -> None:
-    assert inverse_credit(0.2) == pytest.approx(0.8)
-    assert inverse_credit(0.999) == 0.5
+@pytest.mark.parametrize("floor", [0.0, 0.5])
+def test_inverse_credit_is_the_books_unless_floored(floor: float) -> None:
+    """Class default: c = 1 - pi(s,a), the contract's rule. The RobotMaze preset floors it at 1/2 so a
+    near-certain action can still be unlearned (`inverse_credit`)."""
+    assert inverse_credit(0.2, 0.5) == pytest.approx(0.8) and inverse_credit(0.999, 0.5) == 0.5
+    kwargs = {"inverse_credit_floor": floor} if floor else {}  # 0: the default
     agent = TabularActorCritic(
         gym.make("RobotMaze-v0", desc=["SG"]),
         seed=0,
@@ -120,10 +125,28 @@ def test_inverse_credit_is_floored_so_a_near_certain_action_can_be_unlearned() -
         critic_learning_rate=0.5,
         credit="inverse",
         initial_value=150.0,
+        **kwargs,
     )
-    agent.preferences[0] = [-30.0, 30.0, -30.0, -30.0]
-    agent.learn(1)  # delta = 100 - 150 = -50: right is lowered by 0.5 * 50 * 1/2 although pi(right) ~ 1
-    assert agent.preferences[0, 1] == pytest.approx(30.0 - 12.5)
+    agent.preferences[0] = [0.0, 2.0, 0.0, 0.0]
+    pi_right = np.exp(2.0) / (np.exp(2.0) + 3.0)  # 0.71
+    agent.learn(1)  # delta = 100 - 150 = -50: right is lowered by 0.5 * 50 * c
+    credit = max(1.0 - pi_right, floor)
+    assert agent.preferences[0, 1] == pytest.approx(2.0 - 25.0 * credit, rel=1e-12)
+    assert make_agent("tabular-actor-critic", "RobotMaze-v0").hyperparameters["inverse_credit_floor"] == 0.5
+
+
+def test_a_save_from_before_the_floor_was_a_hyperparameter_keeps_it(tmp_path) -> None:
+    maze = gym.make("RobotMaze-v0", slip=0.1)
+    agent = TabularActorCritic(maze, seed=1, credit="inverse", inverse_credit_floor=0.5).learn(300)
+    agent.save(tmp_path / "now")
+    agent.save(tmp_path / "old")
+    config = json.loads((tmp_path / "old" / "config.json").read_text())
+    del config["hyperparameters"]["inverse_credit_floor"]  # as saved before 2026-12-25, floored at 1/2
+    (tmp_path / "old" / "config.json").write_text(json.dumps(config))
+    old = TabularActorCritic.load(tmp_path / "old", env=maze)
+    now = TabularActorCritic.load(tmp_path / "now", env=maze)
+    assert old.hyperparameters == now.hyperparameters
+    assert np.array_equal(old.learn(2000).preferences, now.learn(2000).preferences)
 
 
 def test_saves_without_visit_counts_still_load(tmp_path) -> None:

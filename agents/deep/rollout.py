@@ -33,24 +33,41 @@ class VectorStep:
 
 
 def make_vector_env(env: gym.Env, n_envs: int) -> gym.vector.VectorEnv:
-    """`n_envs` copies of `env` with same-step autoreset, made from its spec where it has one (so its id
-    and keyword arguments, a RobotMaze map say, carry over), else deep copies of the env itself."""
-    mode = {"autoreset_mode": AutoresetMode.SAME_STEP}
-    spec = getattr(env, "spec", None)
-    # A wrapper that is not RecordConstructorArgs is recorded with no kwargs: gym.make cannot remake it.
-    remakeable = spec is not None and spec.entry_point is not None
-    if not remakeable or any(w.kwargs is None for w in spec.additional_wrappers):
+    """`n_envs` copies of `env` with same-step autoreset.
+
+    Deep copies, so each copy is the env passed in: its wrappers with their state (NormalizeObservation's
+    statistics, say), its keyword arguments (a RobotMaze map) and any attribute set on it. An env that
+    refuses a deep copy is remade from its spec instead (id, keyword arguments, recorded wrappers), and so
+    is one that renders to a window, first, without the window (n_envs copies would open n_envs of them).
+    """
+    window = getattr(env, "render_mode", None) == "human"
+    errors = []
+    for make in (_remade, _copied) if window else (_copied, _remade):
         try:
-            copies = [copy.deepcopy(env) for _ in range(n_envs)]
-        except Exception as error:  # whatever the env's state refuses, say what to do
-            raise ValueError(
-                f"{n_envs} copies of {env} are needed and it can be neither remade from its spec nor "
-                f"deep-copied ({type(error).__name__}: {error}); pass an env id, or wrappers that "
-                "inherit gymnasium.utils.RecordConstructorArgs"
-            ) from error
-        return gym.vector.SyncVectorEnv([lambda e=e: e for e in copies], **mode)
-    spec = dataclasses.replace(spec, kwargs={k: v for k, v in spec.kwargs.items() if k != "render_mode"})
-    return gym.make_vec(spec, n_envs, vectorization_mode="sync", vector_kwargs=mode)
+            return make(env, n_envs, window)
+        except Exception as error:  # whatever the env refuses: the other way, or say both
+            errors.append(f"{type(error).__name__}: {error}")
+    raise ValueError(
+        f"{n_envs} copies of {env} are needed and it can be neither deep-copied nor remade from its spec "
+        f"({'; '.join(errors)}); pass an env id, or wrappers that inherit "
+        "gymnasium.utils.RecordConstructorArgs"
+    )
+
+
+def _copied(env: gym.Env, n_envs: int, window: bool) -> gym.vector.VectorEnv:
+    copies = [copy.deepcopy(env) for _ in range(n_envs)]
+    return gym.vector.SyncVectorEnv([lambda e=e: e for e in copies], autoreset_mode=AutoresetMode.SAME_STEP)
+
+
+def _remade(env: gym.Env, n_envs: int, window: bool) -> gym.vector.VectorEnv:
+    spec = getattr(env, "spec", None)
+    if spec is None or spec.entry_point is None:
+        raise ValueError("it has no spec")
+    if any(w.kwargs is None for w in spec.additional_wrappers):  # gym.make cannot remake such a wrapper
+        raise ValueError("a wrapper does not record its arguments (gymnasium.utils.RecordConstructorArgs)")
+    kwargs = {k: v for k, v in spec.kwargs.items() if not (window and k == "render_mode")}
+    mode = {"autoreset_mode": AutoresetMode.SAME_STEP}
+    return gym.make_vec(dataclasses.replace(spec, kwargs=kwargs), n_envs, "sync", vector_kwargs=mode)
 
 
 class VectorRunner:

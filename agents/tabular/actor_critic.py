@@ -5,7 +5,8 @@ every action the critic computes the TD error delta = r + gamma V(s') - V(s) (V(
 termination), and that one scalar drives both:
     V(s)    += critic_learning_rate * delta    (times critic_positive_step if delta > 0, see below)
     p(s, a) += actor_learning_rate  * delta * c,   c = 1 ("plain") or 1 - pi(s, a) ("inverse"),
-the inverse factor floored at 1/2 (see `inverse_credit` for why).
+the inverse factor floored at inverse_credit_floor (0: the book's rule; the RobotMaze preset's 1/2, see
+`inverse_credit` for why).
 With trace_decay = lambda > 0 both updates are spread over eligibility traces instead. With
 planning_updates > 0, once the env has slipped, both are driven by the expected TD error over an empirical
 model of the counted outcomes instead, for the env step's pair and for that many seen pairs a step (Dyna,
@@ -48,7 +49,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -73,7 +74,9 @@ class TabularActorCriticConfig:
     initial_value: float = 0.0
     """V(s) before its first update; above the returns it makes unvisited states look good (optimism)."""
     credit: Literal["plain", "inverse"] = "plain"
-    """"plain": p += beta delta; "inverse": p += beta delta max(1 - pi(s,a), 1/2) (`inverse_credit`)."""
+    """"plain": p += beta delta; "inverse": p += beta delta max(1 - pi(s,a), inverse_credit_floor)."""
+    inverse_credit_floor: float = 0.0
+    """The least credit of "inverse": 0 is S&B's 1 - pi; the RobotMaze preset's 0.5 (`inverse_credit`)."""
     trace_decay: float = 0.0
     """lambda of the eligibility traces of actor and critic; 0 is the one-step method."""
     critic_positive_step: float = 1.0
@@ -125,6 +128,7 @@ class TabularActorCriticConfig:
             trace_decay=self.trace_decay,
             actor_learning_rate_decay=self.actor_learning_rate_decay,
             critic_learning_rate_decay=self.critic_learning_rate_decay,
+            inverse_credit_floor=self.inverse_credit_floor,
         )
 
 
@@ -139,12 +143,8 @@ def draw(probs: np.ndarray, u: float) -> int:
     return min(int(np.searchsorted(np.cumsum(probs), u, side="right")), len(probs) - 1)
 
 
-INVERSE_CREDIT_FLOOR = 0.5
-"""The least credit of the "inverse" rule (tuning maps 0-19: 0.25 and 0.5 tried, 0.5 kept)."""
-
-
-def inverse_credit(prob: float) -> float:
-    """The "inverse" factor of the taken action's step: 1 - pi(s,a), but never below INVERSE_CREDIT_FLOOR.
+def inverse_credit(prob: float, floor: float) -> float:
+    """The "inverse" factor of the taken action's step: 1 - pi(s,a), but never below `floor`.
 
     Why the floor (the first version used 1 - pi alone): one large TD error (tens on this reward scale,
     times beta) can make an action all but certain in one step, and then 1 - pi ~ 0 scales every later
@@ -153,14 +153,16 @@ def inverse_credit(prob: float) -> float:
     to the loop's own value -1 / (1 - gamma) = -100, where delta is 0 and the loop is a fixed point. The
     factor must not depend on the sign of delta either: damping only positive deltas (tried first) makes
     the update biased under noisy TD errors (slip), pulling every likely action down towards uniform.
+    The preset's floor, 0.5, was chosen on tuning maps 0-19 (0.25 and 0.5 tried; bench/tabular_study.md).
     """
-    return max(1.0 - prob, INVERSE_CREDIT_FLOOR)
+    return max(1.0 - prob, floor)
 
 
 class TabularActorCritic(Tables, Agent):
     """Separate actor (preferences) and critic (values), both driven by the critic's TD error."""
 
     Config = TabularActorCriticConfig
+    added_hyperparameters: ClassVar[dict[str, Any]] = {"inverse_credit_floor": 0.5}  # before 2026-12-25
     tables = ("preferences", "values", "visits", "next_states", "stochastic")
     optional_tables = ("visits", "next_states", "stochastic")  # saves from before these tables existed
 
@@ -240,7 +242,7 @@ class TabularActorCritic(Tables, Agent):
             delta = self._model_q(pair) - self.values[s]
         else:  # (a pair seen with one outcome: its sample error, the same number without the rounding)
             delta = reward + (0.0 if terminated else c.gamma * self.values[s2]) - self.values[s]
-        credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a])
+        credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a], c.inverse_credit_floor)
         n = int(self.visits[s]) + 1  # a Python int: numpy scalar arithmetic costs microseconds a step
         self.visits[s] = n
         alpha = visit_step_size(c.critic_learning_rate, n, c.critic_learning_rate_decay)
@@ -292,7 +294,7 @@ class TabularActorCritic(Tables, Agent):
         q = {b: self._model_q(first + b) for b in range(self.n_actions) if first + b in seen}
         value = sum(pi[b] * v for b, v in q.items()) / sum(pi[b] for b in q)
         self.values[s] = value
-        credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a])
+        credit = 1.0 if c.credit == "plain" else inverse_credit(pi[a], c.inverse_credit_floor)
         n = max(int(self.visits[s]), 1)
         beta = visit_step_size(c.actor_learning_rate, n, c.actor_learning_rate_decay)
         self.preferences[s, a] += beta * (q[a] - value) * credit
