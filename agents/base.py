@@ -61,8 +61,9 @@ def check_count(name: str, value: Any) -> int:
 
 def check_space(owner: str, what: str, space: gym.Space, *kinds: type[gym.Space]) -> None:
     """Refuse a space an agent cannot handle, naming it: "DQN needs a Discrete action space, got ..."."""
-    if not isinstance(space, kinds):
-        names = " or ".join(kind.__name__ for kind in kinds)
+    scalar = isinstance(space, gym.spaces.Box) and space.shape == ()  # no feature axis for a layer to take
+    if not isinstance(space, kinds) or scalar:
+        names = "Box (shape (n,) or more)" if scalar else " or ".join(kind.__name__ for kind in kinds)
         raise ValueError(f"{owner} needs a {names} {what} space, got {space}")
 
 
@@ -189,14 +190,13 @@ class Agent:
             self._obs = None  # the user stepped or reset `env` (`evaluate(agent, agent.env)`): a new episode
         try:
             while self.num_timesteps < end:
-                finished = self._step()
-                # all the episodes a step ended are recorded before the callback may stop (several envs)
-                for episode_return, length in finished:
+                stop = False  # each call sees its episode last; a stop still records the step's others
+                for episode_return, length in self._step():
                     self.episode_returns.append(float(episode_return))
                     self.episode_lengths.append(int(length))
-                for _ in finished:
-                    if callback is not None and callback(self) is False:
-                        return self
+                    stop = stop or (callback is not None and callback(self) is False)
+                if stop:
+                    return self
             return self
         finally:
             self._elapsed_at_return = _elapsed(self.env)

@@ -20,20 +20,31 @@ def evaluate(
     deterministic: bool = True,
     seed: int | None = None,
 ) -> list[float]:
-    """The undiscounted returns of `n_episodes` episodes; with `seed`, episode i resets with seed + i."""
+    """The undiscounted returns of `n_episodes` episodes; with `seed`, episode i resets with seed + i, and a
+    stochastic policy samples from a stream of that seed (the agent's own is left where it was)."""
     env = make_env(env)
     n_episodes = check_count("n_episodes", n_episodes)
     for what in ("observation", "action"):
         _check_plays(agent, what, getattr(agent, f"{what}_space", None), getattr(env, f"{what}_space"))
+    if getattr(agent, "env", None) is env and getattr(agent, "_obs", None) is not None:
+        agent._obs = None  # the episode learn() was in is over: it starts a new one, as after a load
+    own_stream = seed is not None and isinstance(getattr(agent, "predict_rng", None), np.random.Generator)
+    kept = agent.predict_rng if own_stream else None
+    if own_stream:
+        agent.predict_rng = np.random.default_rng(seed)
     returns = []
-    for i in range(n_episodes):
-        obs, _ = env.reset(seed=None if seed is None else seed + i)
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(agent.predict(obs, deterministic))
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
+    try:
+        for i in range(n_episodes):
+            obs, _ = env.reset(seed=None if seed is None else seed + i)
+            total, done = 0.0, False
+            while not done:
+                obs, reward, terminated, truncated, _ = env.step(agent.predict(obs, deterministic))
+                total += float(reward)
+                done = terminated or truncated
+            returns.append(total)
+    finally:
+        if own_stream:
+            agent.predict_rng = kept
     return returns
 
 

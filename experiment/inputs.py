@@ -80,7 +80,14 @@ def _split(item: str) -> tuple[str, str]:
     return key.strip(), value.strip()
 
 
+PYTHON_WORDS = {"True": True, "False": False, "None": None}
+"""Python's spellings of JSON's true, false and null: `env.is_slippery=False` must not be the string "False"
+(truthy), as the hyperparameters' own parser already reads it."""
+
+
 def _json_or_text(text: str) -> Any:
+    if text in PYTHON_WORDS:
+        return PYTHON_WORDS[text]
     try:
         return json.loads(text)
     except json.JSONDecodeError:

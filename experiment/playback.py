@@ -51,6 +51,17 @@ def episode_gif(agent: Agent, env: Any, out: str | os.PathLike, *, seed: int | N
     return len(images)
 
 
+MAP_KEYS = ("desc", "random_map", "map_seed", "n_mines", "n_powers")
+"""RobotMaze's arguments that make its map: a user's `desc` or `random_map` replaces a saved map whole."""
+
+
+def with_saved_env_kwargs(saved: dict[str, Any], given: dict[str, Any]) -> dict[str, Any]:
+    """A save's env arguments with the user's laid over them (`--set env.slip=0` keeps the saved map)."""
+    if given.keys() & {"desc", "random_map"}:
+        saved = {k: v for k, v in saved.items() if k not in MAP_KEYS}
+    return {**saved, **given}
+
+
 def evaluate_save(
     folder: str | os.PathLike,
     *,
@@ -67,7 +78,9 @@ def evaluate_save(
     save = saving.resolve_save(folder)
     config = read_config(save)
     env_id = env or config.get("env_id")
-    kwargs = saving.saved_env_kwargs(save, config) if env is None and not env_kwargs else env_kwargs or {}
+    kwargs = dict(env_kwargs or {})
+    if env_id == config.get("env_id"):  # its own env: the saved arguments (its map), then the user's
+        kwargs = with_saved_env_kwargs(saving.saved_env_kwargs(save, config), kwargs)
     if env_id is None:
         raise UsageError(f"the save at {save} names no env: pass --env")
     eval_env = make_env(env_id, kwargs)

@@ -259,6 +259,7 @@ def train(
 ) -> dict:
     """Learn with evaluations and checkpoints (run.json kept current), then save, evaluate, draw, report."""
     spec = RunSpec.from_json(run)
+    check_counts(spec)  # a resume's own --episodes too: before a step, and before run.json keeps it
     eval_env = make_env(spec.env, spec.env_kwargs)
     threshold = threshold_of(eval_env)
     for save in ("model", "checkpoint", "best"):  # refused now, not after the training the save would lose

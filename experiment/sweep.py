@@ -68,7 +68,10 @@ def split_values(text: str) -> list[str]:
             current += ch
     if depth != 0:
         raise ValueError(f"--grid values {text!r}: unbalanced brackets")
-    return [p.strip() for p in [*parts, current] if p.strip()]
+    values = [p.strip() for p in [*parts, current]]
+    if len(values) > 1 and not all(values):  # "0.1,,0.2" or "0.1,": a value lost, as --seeds refuses
+        raise ValueError(f"--grid values {text!r} have an empty item between commas")
+    return [v for v in values if v]
 
 
 def parse_grid(items: Sequence[str]) -> list[dict[str, str]]:

@@ -28,7 +28,7 @@ def test_parse_grid_is_the_product() -> None:
     ]
     assert point_name(grid[1]) == "learning_rate=0.1,gamma=0.99"
     assert parse_grid([]) == [{}]
-    for bad in (["lr"], ["=1"], ["lr="], ["lr=1", "lr=2"], ["lr=0.1,0.5,0.1"]):
+    for bad in (["lr"], ["=1"], ["lr="], ["lr=1", "lr=2"], ["lr=0.1,0.5,0.1"], ["lr=0.1,,0.2"], ["lr=0.1,"]):
         with pytest.raises(ValueError, match="--grid"):
             parse_grid(bad)
 

@@ -75,7 +75,7 @@ class ActorCritic(Agent):
         n_out = int(self.action_space.n) if self.discrete_actions else int(self.action_space.shape[0])
         # A small last layer: the first policy is near-uniform (or its mean near zero).
         name = "logits" if self.discrete_actions else "mean"
-        out = networks.dense_on(x, n_out, gain=0.01, name=name, torch_init=not c.ortho_init)
+        out = networks.dense_on(x, n_out, gain=0.01, name=name, torch_init=not c.ortho_init, dtype="float32")
         return keras.Model(inputs, out, name="actor")
 
     def build_critic(self) -> keras.Model:
@@ -83,7 +83,7 @@ class ActorCritic(Agent):
         c = self.config
         inputs, x = self.observation_input()
         x = networks.mlp(x, c.hidden, c.activation, gain=np.sqrt(2.0), torch_init=not c.ortho_init)
-        value = networks.dense_on(x, 1, gain=1.0, name="value", torch_init=not c.ortho_init)
+        value = networks.dense_on(x, 1, gain=1.0, name="value", torch_init=not c.ortho_init, dtype="float32")
         return keras.Model(inputs, value, name="critic")
 
     def _setup(self) -> None:
@@ -145,7 +145,8 @@ class ActorCritic(Agent):
     def _check_outputs(self) -> None:
         n_out = int(self.action_space.n) if self.discrete_actions else int(self.action_space.shape[0])
         for what, model, shape in (("actor", self.actor, (n_out,)), ("critic", self.critic, (1,))):
-            networks.check_model(model, what, 1)
+            logits = what == "actor" and self.discrete_actions
+            networks.check_model(model, what, 1, self.observation_space, logits)
             if tuple(model.outputs[0].shape[1:]) != shape:
                 raise ValueError(f"the {what} must give one output of shape (batch, {shape[0]})")
 

@@ -17,6 +17,7 @@ import keras
 import numpy as np
 
 from agents import saving
+from agents.deep import model_files
 
 CLIP_FILE = "actor_clip.json"
 CLIP_LAYERS = ("to_unit_box", "clip_unit_box", "from_unit_box")
@@ -94,7 +95,7 @@ def with_clip(model: keras.Model, low: np.ndarray, high: np.ndarray, names: list
                                   dtype="float32")(model.outputs[0])  # fmt: skip
     unit = keras.layers.ReLU(max_value=1.0, name=names[1], dtype="float32")(unit)
     out = keras.layers.Rescaling(width.tolist(), offset=low32.tolist(), name=names[2], dtype="float32")(unit)
-    return keras.Model(model.inputs, out, name=model.name)
+    return keras.Model(model_files.inputs_of(model), out, name=model.name)
 
 
 def without_clip(model: keras.Model, names: Any, source: str) -> keras.Model:
@@ -107,7 +108,7 @@ def without_clip(model: keras.Model, names: Any, source: str) -> keras.Model:
         or not all(isinstance(layer, kind) for layer, kind in zip(last, kinds, strict=False))
     ):
         raise ValueError(f"{source} names a clip the saved actor does not end in")
-    return keras.Model(model.inputs, model.get_layer(names[0]).input, name=model.name)
+    return keras.Model(model_files.inputs_of(model), model.get_layer(names[0]).input, name=model.name)
 
 
 def actor_to_save(actor: keras.Model, low: np.ndarray, high: np.ndarray, folder: Path) -> keras.Model:

@@ -24,7 +24,7 @@ import numpy as np
 import tensorflow as tf
 
 from agents import config as cfg
-from agents.base import linear_schedule
+from agents.base import check_space, linear_schedule
 from agents.deep import bounds, networks
 from agents.deep.noise import make_noise
 from agents.deep.off_policy import OffPolicyAgent
@@ -92,8 +92,7 @@ class DDPG(OffPolicyAgent):
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
-        if not isinstance(observation_space, gym.spaces.Box):
-            raise ValueError(f"{cls.__name__} needs a Box observation space, got {observation_space}")
+        check_space(cls.__name__, "observation", observation_space, gym.spaces.Box)
         if not isinstance(action_space, gym.spaces.Box) or len(action_space.shape) != 1:
             raise ValueError(f"{cls.__name__} needs a one-dimensional Box action space, got {action_space}")
         if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
@@ -118,9 +117,9 @@ class DDPG(OffPolicyAgent):
         """Raw observations in, the action out: an MLP, tanh to [-1, 1], rescaled to the action bounds."""
         inputs, x = networks.observation_input(self.observation_space)
         x = self._hidden_layers(x)
-        unit = networks.dense(self.action_space.shape[0], "tanh", name="unit_action")(x)
+        unit = networks.dense(self.action_space.shape[0], "tanh", name="unit_action", dtype="float32")(x)
         scale, offset = self._half_range.tolist(), self._middle.tolist()
-        action = keras.layers.Rescaling(scale, offset=offset, name="action")(unit)
+        action = keras.layers.Rescaling(scale, offset=offset, name="action", dtype="float32")(unit)
         return keras.Model(inputs, action, name="actor")
 
     def build_critic(self) -> keras.Model:
@@ -131,7 +130,7 @@ class DDPG(OffPolicyAgent):
             action_input, self.action_space, "unit_action", type(self).__name__
         )
         x = self._hidden_layers(keras.layers.Concatenate(name="obs_action")([features, unit_action]))
-        q_value = networks.dense(1, name="q_value")(x)
+        q_value = networks.dense(1, name="q_value", dtype="float32")(x)
         return keras.Model([obs_input, action_input], q_value, name="critic")
 
     def _hidden_layers(self, x: keras.KerasTensor) -> keras.KerasTensor:
@@ -163,7 +162,10 @@ class DDPG(OffPolicyAgent):
                 )
 
     def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
-        critic_variables = [v for critic in self.critics for v in critic.trainable_variables]
+        # Each variable once: twins that share a layer (an encoder, say) must not step it twice an update.
+        critic_variables = list(
+            {id(v): v for critic in self.critics for v in critic.trainable_variables}.values()
+        )
         return {
             "actor_optimizer": (self._adam(), self.actor.trainable_variables),
             "critic_optimizer": (self._adam(), critic_variables),  # TD3: one Adam over both twins, as SB3

@@ -149,11 +149,13 @@ class DQN(OffPolicyAgent):
             owner = f"{type(self).__name__}(scale_observations=True)"
             x = networks.scaled_to_bounds(x, self.observation_space, "obs_scale", owner)
         x = networks.mlp(x, c.hidden, c.activation, torch_init=c.torch_init)
-        q_values = networks.dense_on(x, self.n_actions, name="q_values", torch_init=c.torch_init)
+        q_values = networks.dense_on(
+            x, self.n_actions, name="q_values", torch_init=c.torch_init, dtype="float32"
+        )
         return keras.Model(inputs, q_values, name="q_network")
 
     def _check_networks(self) -> None:
-        networks.check_model(self.q_network, "Q-network", 1)
+        networks.check_model(self.q_network, "Q-network", 1, self.observation_space)
         shape = tuple(self.q_network.outputs[0].shape)
         if shape[1:] != (self.n_actions,):
             raise ValueError(f"the Q-network outputs shape {shape}, expected (None, {self.n_actions})")

@@ -115,6 +115,12 @@ def check_loadable(model: keras.Model, context: str, classes: bool = True) -> No
     `tf.nn.relu`, a lambda. The agents check functions at construction, where DQN's and DDPG's target copies
     would fail inside Keras, and everything at every save."""
     layers = layers_of(model)
+    lambdas = [layer.name for layer in layers if isinstance(layer, keras.layers.Lambda)]
+    if lambdas:
+        raise ValueError(
+            f"{context}: layer {lambdas[0]!r} is a Lambda, which keras.saving.load_model refuses in safe mode"
+            " (and a target network's clone with it); use built-in layers or a registered layer class"
+        )
     checked = layers if classes else []
     unregistered = sorted({type(layer).__name__ for layer in checked if not _loadable(type(layer))})
     if unregistered:
@@ -136,6 +142,12 @@ def check_loadable(model: keras.Model, context: str, classes: bool = True) -> No
                     "back from a file; use its name ('relu') or keras.activations.relu, or register it "
                     "with @keras.saving.register_keras_serializable()"
                 ) from None
+
+
+def inputs_of(model: keras.Model) -> Any:
+    """What a model made from `model`'s inputs is built on: its one input alone, since a list of one makes
+    Keras warn at every call that the structure of the inputs does not match."""
+    return model.inputs[0] if len(model.inputs) == 1 else model.inputs
 
 
 def layers_of(layer: Any) -> list[Any]:

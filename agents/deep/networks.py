@@ -125,10 +125,11 @@ def dense_on(
     gain: float | None = None,
     name: str | None = None,
     torch_init: bool = False,
+    dtype: str | None = None,
 ) -> keras.KerasTensor:
     """`dense` applied to `x`. With `torch_init`: PyTorch's default init, its fan-in read off x, no `gain`."""
     fan_in = int(x.shape[-1]) if torch_init else None
-    return dense(units, activation, gain, name=name, fan_in=fan_in)(x)
+    return dense(units, activation, gain, name=name, dtype=dtype, fan_in=fan_in)(x)
 
 
 def mlp(
@@ -144,8 +145,12 @@ def mlp(
     return x
 
 
-def check_model(model: Any, what: str, n_inputs: int) -> None:
-    """A keras.Model with `n_inputs` inputs and one output, so the agent can trace it and check its shapes.
+def check_model(
+    model: Any, what: str, n_inputs: int, observations: gym.Space | None = None, logits: bool = False
+) -> None:
+    """A keras.Model with `n_inputs` inputs and one output, so the agent can trace it and check its shapes;
+    for Discrete `observations`, an input of integer indices, shape (batch,); with `logits`, no softmax at
+    the end (the agent applies it: a softmax of probabilities would be another policy).
 
     A keras.Sequential made without a keras.Input has no inputs until it is first called: refused here with
     the fix named, rather than an AttributeError from deep inside the agent.
@@ -175,6 +180,17 @@ def check_model(model: Any, what: str, n_inputs: int) -> None:
         raise ValueError(f"the {what} gives {dtype}; end it with a float32 layer (dtype='float32')")
     if any(getattr(layer, "activity_regularizer", None) for layer in model_files.layers_of(model)):
         raise ValueError(f"the {what} has an activity_regularizer, which the updates do not add: remove it")
+    if isinstance(observations, gym.spaces.Discrete) and tuple(inputs[0].shape[1:]) != ():
+        raise ValueError(
+            f"the {what} takes inputs of shape {tuple(inputs[0].shape)}; a Discrete observation comes as its "
+            "index, a batch of shape (batch,): start it with keras.Input(shape=(), dtype='int64')"
+        )
+    last = getattr(getattr(outputs[0], "_keras_history", None), "operation", None)
+    if logits and (
+        isinstance(last, keras.layers.Softmax)
+        or getattr(last, "activation", None) is keras.activations.softmax
+    ):
+        raise ValueError(f"the {what} ends in a softmax: it must give logits (the agent applies the softmax)")
 
 
 def penalty(model: keras.Model) -> tf.Tensor | float:
@@ -192,7 +208,7 @@ def with_last_features(model: keras.Model) -> keras.Model:
     last = model.layers[-1]
     if not isinstance(last.input, keras.KerasTensor) or len(last.input.shape) != 2:
         raise ValueError(f"the {model.name}'s last layer must map one feature vector to its output")
-    inputs = model.inputs[0] if len(model.inputs) == 1 else model.inputs  # a list of one would warn on calls
+    inputs = model_files.inputs_of(model)
     return keras.Model(inputs, [last.input, model.outputs[0]], name=f"{model.name}_with_features")
 
 
@@ -268,6 +284,8 @@ def apply_gradients(optimizer: keras.optimizers.Optimizer, grads: list[Any], var
             epsilon=epsilon,
             grad=tf.cast(grad, variable.dtype),
         )
+        if getattr(variable, "constraint", None) is not None:  # as Keras' apply() does after the step
+            variable.assign(variable.constraint(variable))
     optimizer.iterations.assign_add(1)
 
 
@@ -278,6 +296,27 @@ def copy_weights(source: keras.Model, target: keras.Model) -> None:
         raise ValueError(f"model {source.name!r} does not fit the network {target.name!r}")
     for a, b in zip(src, dst, strict=True):
         b.assign(a)
+
+
+def clone_network(model: keras.Model) -> keras.Model:
+    """`keras.models.clone_model`, with a lookup layer's vocabulary, which is not among its weights."""
+    clone = keras.models.clone_model(model)
+    for layer, copy in zip(_all_layers(model), _all_layers(clone), strict=True):
+        if hasattr(layer, "get_vocabulary") and layer.built:  # IntegerLookup, StringLookup, ...
+            copy.set_vocabulary(layer.get_vocabulary())
+    return clone
+
+
+def finalize_weights(model: keras.Model) -> None:
+    """What a preprocessing layer computes from its weights once they are set (Normalization's mean and
+    variance, used as constants): assigning its variables, as a target network's copy does, skips it."""
+    for layer in _all_layers(model):
+        if hasattr(layer, "finalize_state") and layer.built:
+            layer.finalize_state()
+
+
+def _all_layers(model: keras.Model) -> list[keras.layers.Layer]:
+    return list(model._flatten_layers(include_self=False, recursive=True))
 
 
 def polyak_update(source: list[Any], target: list[Any], tau: float) -> None:

@@ -67,11 +67,12 @@ class OffPolicyAgent(Agent):
         self._check_networks()
         self.target_networks = {}
         for name, model in online.items():
-            target = keras.models.clone_model(model)
+            target = networks.clone_network(model)
             if targets is None:
                 networks.copy_weights(model, target)
             else:
                 model_files.set_weight_arrays(name, target, targets, "targets.npz")
+            networks.finalize_weights(target)
             self.target_networks[name] = target
         self.optimizers = self._make_optimizers()
         for name, (optimizer, variables) in self.optimizers.items():

@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents import saving
+from agents.base import check_space
 
 
 class Tables:
@@ -28,8 +29,7 @@ class Tables:
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
         for what, space in (("observation", observation_space), ("action", action_space)):
-            if not isinstance(space, gym.spaces.Discrete):
-                raise ValueError(f"{cls.__name__} needs a Discrete {what} space, got {space}")
+            check_space(cls.__name__, what, space, gym.spaces.Discrete)
 
     @property
     def n_states(self) -> int:

@@ -1,0 +1,38 @@
+"""`evaluate` with a seed repeats itself, and evaluating on the env training steps does not corrupt it."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from agents import DQN, ActorCritic, QLearning, evaluate
+
+
+def test_a_seeded_stochastic_evaluation_repeats_and_leaves_the_agent_as_it_was():
+    agent = ActorCritic("CartPole-v1", seed=0, n_envs=2, n_steps=5).learn(200)
+    first = evaluate(agent, "CartPole-v1", 5, deterministic=False, seed=7)
+    assert evaluate(agent, "CartPole-v1", 5, deterministic=False, seed=7) == first
+    twin = ActorCritic("CartPole-v1", seed=0, n_envs=2, n_steps=5).learn(200)
+    obs = np.zeros((50, 4), np.float32)
+    np.testing.assert_array_equal(agent.predict(obs, False), twin.predict(obs, False))  # its own stream
+
+
+def test_evaluating_on_the_training_env_starts_a_new_training_episode():
+    """Without a time limit to tell by, the agent would step on from its old observation into the
+    evaluation's last state: a transition that never happened."""
+    env = gym.make("CartPole-v1", max_episode_steps=-1)
+    agent = DQN(env, seed=0, learning_starts=1000).learn(10)
+    evaluate(agent, env, 1, seed=0)
+    with_eval = agent.learn(300)
+    plain = DQN(env, seed=0, learning_starts=1000).learn(10)
+    plain._obs = None  # what evaluate must do: the episode in progress is over
+    plain.learn(300)
+    assert with_eval.episode_returns == plain.episode_returns
+    buffer, other = with_eval.replay_buffer, plain.replay_buffer
+    for field in ("obs", "next_obs", "actions", "rewards", "terminated"):
+        np.testing.assert_array_equal(
+            getattr(buffer, field)[: len(buffer)], getattr(other, field)[: len(other)]
+        )
+    maze = QLearning("RobotMaze-v0", seed=0).learn(5)  # a tabular agent too
+    evaluate(maze, maze.env, 1)
+    assert maze._obs is None

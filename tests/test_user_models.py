@@ -1,0 +1,150 @@
+"""A user's own Keras model: the agent acts and learns exactly as that model does, or refuses it by name.
+
+The cases here are the ones an audit of user models found wrong (2026-12-25): preprocessing layers in a
+target network, weight constraints under the fused Adam step, twins sharing a layer, and models that were
+accepted but could not work (a softmax actor, an index input of shape (1,), a Lambda layer).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import keras
+import numpy as np
+import pytest
+
+from agents import DQN, TD3, ActorCritic
+
+DATA = (np.random.default_rng(0).normal(size=(500, 4)) * [1, 2, 0.2, 2] + [5, -3, 1, 2]).astype(np.float32)
+
+
+class NormalizedDQN(DQN):
+    def build_q_network(self) -> keras.Model:
+        norm = keras.layers.Normalization()
+        norm.adapt(DATA)
+        inputs = keras.Input((4,))
+        hidden = keras.layers.Dense(16, activation="relu")(norm(inputs))
+        return keras.Model(inputs, keras.layers.Dense(2)(hidden), name="q_network")
+
+
+def test_a_target_network_normalizes_as_the_online_one(tmp_path):
+    agent = NormalizedDQN("CartPole-v1", seed=0, learning_starts=50, target_update_interval=100).learn(200)
+    x = DATA[:64]  # just after a hard sync at step 200: the target is the online network
+    np.testing.assert_array_equal(agent.q_network(x), agent.target_q_network(x))
+    agent.save(tmp_path / "s")
+    loaded = NormalizedDQN.load(tmp_path / "s")
+    np.testing.assert_array_equal(loaded.target_q_network(x), agent.target_q_network(x))
+
+
+def test_a_lookup_layer_reaches_the_target_network():
+    class LookupDQN(DQN):
+        def build_q_network(self) -> keras.Model:
+            lookup = keras.layers.IntegerLookup(output_mode="one_hot")
+            lookup.adapt(np.arange(16))
+            inputs = keras.Input(shape=(), dtype="int64")
+            return keras.Model(inputs, keras.layers.Dense(4)(lookup(inputs)), name="q_network")
+
+    agent = LookupDQN("FrozenLake-v1", seed=0, learning_starts=20, target_update_interval=50).learn(100)
+    states = np.arange(16)
+    np.testing.assert_array_equal(agent.q_network(states), agent.target_q_network(states))
+
+
+def test_a_weight_constraint_holds_under_the_fused_adam_step():
+    class NonNegativeActor(ActorCritic):
+        def build_actor(self) -> keras.Model:
+            inputs = keras.Input((4,))
+            hidden = keras.layers.Dense(8, "tanh", kernel_constraint=keras.constraints.NonNeg())(inputs)
+            return keras.Model(inputs, keras.layers.Dense(2)(hidden), name="actor")
+
+    agent = NonNegativeActor("CartPole-v1", seed=0, optimizer="adam", n_envs=2, n_steps=5)
+    constrained = agent.actor.layers[1].kernel
+    assert constrained.numpy().min() < 0  # Glorot's start: the constraint applies after a step
+    agent.learn(100)
+    assert constrained.numpy().min() >= 0.0
+    np.testing.assert_array_equal(agent.predict(DATA[:8]), np.argmax(agent.actor(DATA[:8]), -1))
+
+
+def test_twins_that_share_an_encoder_step_it_once_an_update():
+    class SharedTD3(TD3):
+        def build_critic(self) -> keras.Model:
+            if not hasattr(self, "_encoder"):
+                self._encoder = keras.layers.Dense(8, activation="relu", name="encoder")
+            obs, act = keras.Input((3,)), keras.Input((1,))
+            x = self._encoder(keras.layers.Concatenate()([obs, act]))
+            return keras.Model([obs, act], keras.layers.Dense(1)(x))
+
+    agent = SharedTD3("Pendulum-v1", seed=0, learning_starts=10, batch_size=8, hidden=[8])
+    variables = agent.optimizers["critic_optimizer"][1]
+    assert len(variables) == len({id(v) for v in variables}) == 6  # encoder 2, two heads 2 each
+    before = agent._encoder.kernel.numpy()
+    agent.learn(11)  # one update: Adam's first step moves every weight by about the learning rate
+    step = np.abs(agent._encoder.kernel.numpy() - before).max()
+    assert step == pytest.approx(agent.config.learning_rate, rel=1e-3)
+
+
+def _actor_critic_with(actor: keras.Model, env: str = "CartPole-v1") -> ActorCritic:
+    class Custom(ActorCritic):
+        def build_actor(self) -> keras.Model:
+            return actor
+
+    return Custom(env, seed=0)
+
+
+def test_models_that_cannot_work_are_refused_by_name():
+    inputs = keras.Input((4,))
+    softmax = keras.Model(inputs, keras.layers.Dense(2, activation="softmax")(inputs))
+    with pytest.raises(ValueError, match="ends in a softmax: it must give logits"):
+        _actor_critic_with(softmax)
+    layer = keras.Model(inputs, keras.layers.Softmax()(keras.layers.Dense(2)(inputs)))
+    with pytest.raises(ValueError, match="ends in a softmax"):
+        _actor_critic_with(layer)
+    index = keras.Input((1,), dtype="int64")  # Keras' Embedding idiom: the agent feeds shape (batch,)
+    embedded = keras.layers.Flatten()(keras.layers.Embedding(16, 4)(index))
+    with pytest.raises(ValueError, match=r"keras.Input\(shape=\(\), dtype='int64'\)"):
+        _actor_critic_with(keras.Model(index, keras.layers.Dense(4)(embedded)), "FrozenLake-v1")
+    lam = keras.Model(inputs, keras.layers.Dense(2)(keras.layers.Lambda(lambda x: 2.0 * x)(inputs)))
+    with pytest.raises(ValueError, match="is a Lambda, which keras.saving.load_model refuses"):
+        _actor_critic_with(lam)
+
+    class LambdaDQN(DQN):
+        def build_q_network(self) -> keras.Model:
+            return lam
+
+    with pytest.raises(ValueError, match="is a Lambda"):
+        LambdaDQN("CartPole-v1", seed=0)
+    scalar = gym.wrappers.TransformObservation(
+        gym.make("CartPole-v1"), lambda o: np.float32(o[0]), gym.spaces.Box(-5.0, 5.0, ())
+    )
+    with pytest.raises(ValueError, match=r"needs a Box \(shape \(n,\) or more\) observation space"):
+        DQN(scalar, seed=0)
+
+
+def test_the_default_networks_work_under_a_global_mixed_precision_policy():
+    keras.mixed_precision.set_global_policy("mixed_bfloat16")
+    try:
+        for agent in (
+            ActorCritic("CartPole-v1", seed=0),
+            DQN("CartPole-v1", seed=0),
+            TD3("Pendulum-v1", seed=0),
+        ):
+            agent.learn(16)
+            assert agent.predict(agent.observation_space.sample()) in agent.action_space
+    finally:
+        keras.mixed_precision.set_global_policy("float32")
+
+
+def test_an_actor_saved_with_a_clip_calls_without_warnings(tmp_path):
+    class LinearTD3(TD3):
+        def build_actor(self) -> keras.Model:
+            inputs = keras.Input((3,))
+            return keras.Model(inputs, keras.layers.Dense(1)(inputs), name="actor")
+
+    agent = LinearTD3("Pendulum-v1", seed=0, learning_starts=10, batch_size=8).learn(12)
+    agent.save(tmp_path / "s")
+    plain = keras.saving.load_model(tmp_path / "s" / "actor.keras")
+    loaded = LinearTD3.load(tmp_path / "s")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # Keras' "structure of inputs doesn't match" for a list of one input
+        plain(DATA[:2, :3])
+        loaded.actor(DATA[:2, :3])
