@@ -107,8 +107,8 @@ class Agent:
         self.check_spaces(self.observation_space, self.action_space)
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
             raise TypeError(f"seed must be an integer or None, got {seed!r}")
-        if seed is not None and seed < 0:  # numpy's SeedSequence would refuse it without naming the seed
-            raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+        if seed is not None and not 0 <= seed < cfg.MAX_SEED:  # numpy would not name it
+            raise ValueError(f"seed must be an integer in [0, 2**32 - 1] or None, got {seed!r}")
         self.seed = None if seed is None else int(seed)
         self.num_timesteps = 0
         self.episode_returns: list[float] = []

@@ -10,6 +10,9 @@ from typing import Any, Literal
 
 import numpy as np
 
+MAX_SEED = 2**32
+"""Seeds are below it: Keras's keras.utils.set_random_seed takes no larger, so no agent does."""
+
 
 def _hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
@@ -97,8 +100,9 @@ def parse_value(cls: type, owner: str, name: str, text: str) -> Any:
             if lowered not in ("true", "false", "1", "0", "yes", "no"):
                 raise ValueError(text)
             value: Any = lowered in ("true", "1", "yes")
-        elif kind is int:
-            value = int(text.replace("_", ""))
+        elif kind is int:  # 100_000 or 1e5, as learn(1e5) takes it; 1.5 stays refused
+            digits = text.replace("_", "")
+            value = int(digits) if digits.lstrip("+-").isdigit() else _whole_float(digits)
         elif kind is float:
             value = float(text)
         elif origin is tuple:
@@ -113,6 +117,13 @@ def parse_value(cls: type, owner: str, name: str, text: str) -> Any:
         label = getattr(kind, "__name__", str(kind))
         raise ValueError(f"{owner}: {name}={text!r} is not a valid {label}") from None
     return _coerce(owner, name, hints[name], value)
+
+
+def _whole_float(text: str) -> int:
+    number = float(text)
+    if not (math.isfinite(number) and number.is_integer()):
+        raise ValueError(text)
+    return int(number)
 
 
 def positive(owner: str, **values: float) -> None:

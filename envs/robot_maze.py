@@ -255,8 +255,9 @@ class RobotMazeEnv(gym.Env):
         img = self._background.copy()
         grid, row, col = self._current_grid()
         for r, c in self.powers:
-            if grid[r][c] == ".":
-                img[r * k + 1 : (r + 1) * k, c * k + 1 : (c + 1) * k] = COLOURS["."]
+            if grid[r][c] == ".":  # a collected power: the free tile, inside the grid lines and the border
+                bottom, right = min((r + 1) * k, len(img) - 1), min((c + 1) * k, img.shape[1] - 1)
+                img[r * k + 1 : bottom, c * k + 1 : right] = COLOURS["."]
         yy, xx = np.ogrid[:k, :k]
         disk = (yy - k / 2 + 0.5) ** 2 + (xx - k / 2 + 0.5) ** 2 <= (0.35 * k) ** 2
         img[row * k : (row + 1) * k, col * k : (col + 1) * k][disk] = ROBOT_COLOUR

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from agents import config as cfg
 from agents import saving
 from experiment import figures, folder_lock
 from experiment.backends import run_many
@@ -49,8 +50,8 @@ def parse_seeds(text: str) -> list[int]:
             raise ValueError(f"--seeds {text!r}: use a range such as 0-4 or a list such as 1,3,7") from None
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds {text!r} names a seed twice")
-    if min(seeds) < 0:
-        raise ValueError(f"--seeds {text!r}: seeds are non-negative integers")
+    if min(seeds) < 0 or max(seeds) >= cfg.MAX_SEED:
+        raise ValueError(f"--seeds {text!r}: seeds are integers in [0, 2**32 - 1]")
     return seeds
 
 

@@ -129,6 +129,7 @@ def test_bad_hyperparameters_are_refused_by_name() -> None:
 
 def test_parse_value_types_text_by_the_declared_type() -> None:
     assert parse_value(TDConfig, "QLearning", "epsilon_decay_steps", "20_000") == 20_000
+    assert parse_value(TDConfig, "QLearning", "epsilon_decay_steps", "1e5") == 100_000  # as learn(1e5) takes
     assert parse_value(TDConfig, "QLearning", "gamma", "0.9") == 0.9
     with pytest.raises(ValueError, match="epsilon_decay_steps"):
         parse_value(TDConfig, "QLearning", "epsilon_decay_steps", "1.5")

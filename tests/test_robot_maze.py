@@ -86,6 +86,14 @@ def test_render_rgb_array_draws_tiles_and_robot() -> None:
     u.s = u.encode(power[0], power[1] - 1, u.full_mask)
     env.step(RIGHT)  # onto the first power: used up, drawn as free
     assert tuple(env.render()[pixel]) == COLOURS["."]
+    edge = gym.make(
+        "RobotMaze-v0", desc=["S.P", "...", "..G"], render_mode="rgb_array"
+    )  # a power at the edge
+    edge.reset(seed=0)
+    border = edge.render()[:, -1].copy()
+    for action in (RIGHT, RIGHT, DOWN):  # collect it and leave its cell
+        edge.step(action)
+    np.testing.assert_array_equal(edge.render()[:, -1], border)  # the outer grid line stays
 
 
 def test_human_render_mode_goes_through_gymnasium_wrapper() -> None:

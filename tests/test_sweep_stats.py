@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents import make_agent
 from experiment.stats import aggregate, bootstrap_ci, iqm
 from experiment.sweep import parse_grid, parse_seeds, plan_runs, point_name, run_sweep
 
@@ -131,8 +132,11 @@ def test_bootstrap_interval_of_a_worked_example() -> None:
 
 def test_a_sweep_refuses_bad_values_before_any_run_and_leaves_no_out(tmp_path) -> None:
     """Range checks (the agent's Config, the env, the counts, the spaces) and --workers, before any worker."""
-    with pytest.raises(ValueError, match="seeds are non-negative"):
-        parse_seeds("-3")
+    for bad in ("-3", "4294967296"):  # a deep agent's Keras takes no seed of 2**32 or more: none does
+        with pytest.raises(ValueError, match=r"seeds are integers in \[0, 2\*\*32 - 1\]"):
+            parse_seeds(bad)
+    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*32 - 1\]"):
+        make_agent("q-learning", "RobotMaze-v0", seed=2**32)
     plan = {"agent": "q-learning", "env": "RobotMaze-v0", "seeds": [0], "grid": [], "options": {}}
     for sets, message in (
         (["learning_rate=-1"], "learning_rate must be > 0"),

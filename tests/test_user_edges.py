@@ -209,7 +209,7 @@ def test_numbers_from_numpy_are_taken_and_infinite_or_fractional_ones_refused() 
         DQN("CartPole-v1", learning_rate=float("inf"))
     with pytest.raises(ValueError, match="total_timesteps must be a positive integer"):
         agent.learn(1.5)
-    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*32 - 1\]"):
         QLearning(MAZE, seed=-1)
 
 
