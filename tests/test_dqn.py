@@ -253,3 +253,19 @@ def test_scale_observations_refuses_unbounded_and_discrete_observations():
         DQN("CartPole-v1", scale_observations=True)
     with pytest.raises(ValueError, match="finite bounds.*Discrete"):
         DQN("RobotMaze-v0", scale_observations=True)
+
+
+def test_a_soft_target_moves_every_interval_trained_or_not():
+    """SB3's DQN: polyak_update every target_update_interval env steps. A copy of an unchanged network is
+    skipped (it changes nothing), a soft step is not: the gap to the online network halves at tau 0.5."""
+    agent = DQN("CartPole-v1", seed=0, tau=0.5, target_update_interval=1, train_freq=4, learning_starts=16)
+    agent.learn(20)  # trained at step 20; steps 21-23 do not train
+
+    def gap() -> float:
+        online, target = agent.q_network.weights, agent.target_q_network.weights
+        return max(float(np.abs(o.numpy() - t.numpy()).max()) for o, t in zip(online, target, strict=True))
+
+    before = gap()
+    assert before > 0
+    agent.learn(1)
+    assert gap() == pytest.approx(before / 2, rel=1e-5)

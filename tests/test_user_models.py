@@ -148,3 +148,21 @@ def test_an_actor_saved_with_a_clip_calls_without_warnings(tmp_path):
         warnings.simplefilter("error")  # Keras' "structure of inputs doesn't match" for a list of one input
         plain(DATA[:2, :3])
         loaded.actor(DATA[:2, :3])
+
+
+def test_an_unbounded_ddpg_actor_bootstraps_from_actions_within_the_bounds():
+    from agents import DDPG
+
+    class LinearDDPG(DDPG):
+        def build_actor(self) -> keras.Model:
+            inputs = keras.Input((3,))
+            out = keras.layers.Dense(
+                1, kernel_initializer="zeros", bias_initializer=keras.initializers.Constant(10.0)
+            )
+            return keras.Model(inputs, out(inputs), name="actor")
+
+    agent = LinearDDPG("Pendulum-v1", seed=0)  # the target actor says 10 everywhere; the bounds are +-2
+    next_obs = DATA[:4, :3]
+    q_at_bound = agent.target_networks["critic"]([next_obs, np.full((4, 1), 2.0, np.float32)])[:, 0]
+    y = agent.td_targets(np.zeros(4, np.float32), next_obs, np.zeros(4, np.float32))
+    np.testing.assert_allclose(y, agent.config.gamma * q_at_bound.numpy(), rtol=1e-6)

@@ -175,6 +175,9 @@ class DDPG(OffPolicyAgent):
         return keras.optimizers.Adam(self.config.learning_rate, epsilon=1e-8)  # torch's epsilon, as SB3
 
     def _compile(self) -> None:
+        # A user's actor not bounded by construction: its target actions are clipped to the bounds, which
+        # are the only actions the critic ever saw (TD3 clips its smoothed ones anyway; SB3's tanh bounds).
+        self._clip_target_actions = not bounds.is_bounded(self.actor, self._low, self._high)
         self._update = tf.function(self._update_step, input_signature=self._batch_signature())
         self._concrete_update: Any = None
 
@@ -194,6 +197,8 @@ class DDPG(OffPolicyAgent):
         target_actor, target_critic = self.target_networks["actor"], self.target_networks["critic"]
         next_obs = tf.convert_to_tensor(next_obs)  # (a no-op in the traced update; numpy when called eagerly)
         next_actions = target_actor(next_obs, training=False)
+        if self._clip_target_actions:
+            next_actions = tf.clip_by_value(next_actions, self._low, self._high)
         next_q = target_critic([next_obs, next_actions], training=False)[:, 0]
         return rewards + self.config.gamma * (1.0 - terminated) * next_q
 

@@ -211,7 +211,10 @@ class DQN(OffPolicyAgent):
         return self._update(*batch)
 
     def _after_step(self) -> None:
-        if self._target_stale and self.num_timesteps % self.config.target_update_interval == 0:
+        # A copy (tau 1) of a network that has not trained since the last one changes nothing, so it is
+        # skipped; a soft update still moves the target towards it, as SB3's every target_update_interval.
+        moves = self._target_stale or self.config.tau != 1.0
+        if moves and self.num_timesteps % self.config.target_update_interval == 0:
             self._sync_target()
             self._target_stale = False
 
