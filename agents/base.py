@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents import config as cfg
-from agents import saving
+from agents import saving, space_json
 
 try:
     __version__ = version("keras-actor-critic")
@@ -233,8 +233,8 @@ class Agent:
             "seed": self.seed,
             "env_id": env_id(self.env),
             **_json_kwargs(self.env),
-            "observation_space": saving.space_to_json(self.observation_space),
-            "action_space": saving.space_to_json(self.action_space),
+            "observation_space": space_json.space_to_json(self.observation_space),
+            "action_space": space_json.space_to_json(self.action_space),
             "num_timesteps": self.num_timesteps,
             "rng": saving.rng_state(self.rng),
             "predict_rng": saving.rng_state(self.predict_rng),
@@ -246,7 +246,7 @@ class Agent:
                 lengths=np.asarray(self.episode_lengths, np.int64),
             )
             self._save(tmp)
-            saving.write_json(tmp / "config.json", config)  # written last: a folder with it is complete
+            saving.write_config(tmp, config)  # written last: a folder with it is complete
 
     @classmethod
     def load(cls, path: str | os.PathLike, env: gym.Env | str | None = None) -> Agent:
@@ -265,8 +265,8 @@ class Agent:
                 raise ValueError(f"the save at {folder} names no env id: pass env=")
             env = make_env(config["env_id"], **saving.saved_env_kwargs(folder, config))
         env = make_env(env)
-        saving.check_space_fits("observation", config["observation_space"], env.observation_space)
-        saving.check_space_fits("action", config["action_space"], env.action_space)
+        space_json.check_space_fits("observation", config["observation_space"], env.observation_space)
+        space_json.check_space_fits("action", config["action_space"], env.action_space)
         episodes = saving.load_npz(folder / "episodes.npz", ("returns", "lengths"))
         state = cls._read_state(folder)
         hyperparameters = cfg.from_save(
@@ -319,7 +319,7 @@ def _check_config_fields(folder: Path, config: dict[str, Any]) -> None:
     if not isinstance(config.get("env_id"), (str, type(None))):
         raise bad("env_id", "a string or null")
     for name in ("observation_space", "action_space"):
-        if not saving.space_json_ok(config[name]):
+        if not space_json.space_json_ok(config[name]):
             raise bad(name, "a saved Box or Discrete space")
     for name in ("rng", "predict_rng"):
         try:

@@ -17,7 +17,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 SAVE_FORMAT = 2
@@ -112,20 +111,40 @@ FOLDER_METADATA = (".DS_Store", "Thumbs.db", "desktop.ini")
 
 def check_replaceable(path: Path) -> None:
     """Refuse to replace a folder that is not a save: the swap would delete whatever else it holds
-    (a train.py run folder's metrics and figures, a user's own files)."""
+    (a train.py run folder's metrics and figures, a user's own files, even beside a save)."""
     entries = sorted(path.iterdir()) if path.is_dir() else []
     if not entries:
         return
-    strangers = [
-        e.name for e in entries if not (e.is_file() and (e.suffix in SAVE_FILES or e.name in FOLDER_METADATA))
-    ]
-    if not (path / "config.json").is_file() or strangers:
+    own = _save_files(path)
+    known = own if own is not None else {e.name for e in entries if e.is_file() and e.suffix in SAVE_FILES}
+    strangers = [e.name for e in entries if e.name not in known and e.name not in FOLDER_METADATA]
+    if own is None or strangers:
         what = f"holds {strangers[0]!r}, which" if strangers else "holds no save (config.json), and its files"
         hint = " (a run folder's save is its model/ folder)" if (path / "run.json").is_file() else ""
         raise ValueError(
             f"cannot save to {path}: it {what} a save would delete: move them out, or save to an empty or new"
             f" folder{hint}"
         )
+
+
+def write_config(folder: Path, config: dict[str, Any]) -> None:
+    """config.json, last of a save, listing the save's files: what a later save may replace, and no more."""
+    files = sorted([*(p.name for p in folder.iterdir()), "config.json"])
+    write_json(folder / "config.json", {**config, "files": files})
+
+
+def _save_files(path: Path) -> set[str] | None:
+    """The files of the save at `path`, as its config.json lists them (a save from before the list: its
+    .json, .npz and .keras files); None when config.json is missing or is not a save's."""
+    try:
+        config = json.loads((path / "config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(config, dict) or not {"class", "format"} <= config.keys():
+        return None
+    if isinstance(config.get("files"), list):
+        return {str(name) for name in config["files"]}
+    return {e.name for e in path.iterdir() if e.is_file() and e.suffix in SAVE_FILES}
 
 
 def _old_sibling(path: Path) -> Path:
@@ -245,89 +264,6 @@ def load_npz(path: Path, required: tuple[str, ...] = ()) -> dict[str, np.ndarray
     if missing:
         raise ValueError(f"{path} lacks the array {missing[0]!r}")
     return arrays
-
-
-# ---- spaces -------------------------------------------------------------------------------------------
-
-
-def _num(x: float) -> float | str:
-    return float(x) if np.isfinite(x) else ("inf" if x > 0 else "-inf")
-
-
-def space_to_json(space: gym.Space) -> dict[str, Any]:
-    if isinstance(space, gym.spaces.Discrete):
-        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
-    if isinstance(space, gym.spaces.Box):
-        return {
-            "type": "Box",
-            "shape": list(space.shape),
-            "dtype": str(space.dtype),
-            "low": [_num(x) for x in space.low.ravel()],
-            "high": [_num(x) for x in space.high.ravel()],
-        }
-    raise ValueError(f"cannot describe the space {space}: only Discrete and Box are supported")
-
-
-def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space) -> None:
-    """Raise ValueError when the env's `space` is not the one the save was trained on."""
-    try:
-        current = space_to_json(space)
-    except ValueError:
-        current = {"type": type(space).__name__}
-    keys = ("type", "n", "start") if saved.get("type") == "Discrete" else ("type", "shape", "low", "high")
-    differ = [k for k in keys if not _same(saved.get(k), current.get(k))]
-    if differ:
-        theirs = _describe(current)
-        if theirs == _describe(saved):  # the short forms hide it: name the first bound that differs
-            bound, mine = differ[0], saved[differ[0]]
-            i = next(i for i, (a, b) in enumerate(zip(mine, current[bound], strict=True)) if not _same(a, b))
-            theirs += f", whose {bound}[{i}] is {current[bound][i]} where the save's is {mine[i]}"
-        raise ValueError(f"the save's {what} space {_describe(saved)} does not fit the env's {theirs}")
-
-
-def _same(a: Any, b: Any) -> bool:
-    """Equal, or bounds equal to float32's precision (a float64 Box of the same numbers fits)."""
-    if a == b:
-        return True
-    try:
-        x, y = np.asarray(a, np.float64), np.asarray(b, np.float64)  # "inf" strings become infinities
-    except (TypeError, ValueError):
-        return False
-    return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-6, atol=0.0))
-
-
-def space_json_ok(desc: Any) -> bool:
-    """Whether `desc` is what `space_to_json` writes for a Discrete or Box space (or a bare other type)."""
-    if not isinstance(desc, dict) or not isinstance(desc.get("type"), str):
-        return False
-    if desc["type"] == "Discrete":
-        return all(isinstance(desc.get(k), int) for k in ("n", "start"))
-    if desc["type"] == "Box":
-        return isinstance(desc.get("shape"), list) and all(isinstance(d, int) for d in desc["shape"])
-    return True
-
-
-def _describe(desc: dict[str, Any]) -> str:
-    if desc.get("type") == "Discrete":
-        start = f", start={desc['start']}" if desc.get("start") else ""
-        return f"Discrete({desc['n']}{start})"
-    if desc.get("type") == "Box":
-        return f"Box({_bound(desc.get('low'))}, {_bound(desc.get('high'))}, shape={tuple(desc['shape'])})"
-    return str(desc.get("type"))
-
-
-def _bound(values: Any) -> str:
-    """A Box bound as gymnasium prints it: one number when all are equal, else the list (cut short)."""
-    try:
-        numbers = [f"{float(v):g}" for v in values]  # space_to_json writes infinities as "inf", "-inf"
-    except (TypeError, ValueError):
-        return "?"
-    if not numbers:
-        return "[]"
-    if len(set(numbers)) == 1:
-        return numbers[0]
-    shown = numbers if len(numbers) <= 8 else [*numbers[:2], "...", numbers[-1]]
-    return f"[{', '.join(shown)}]"
 
 
 # ---- random-number streams ----------------------------------------------------------------------------

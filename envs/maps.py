@@ -71,7 +71,8 @@ def validate_map(desc: Any) -> list[str]:
                 seen.add((nr, nc))
                 todo.append((nr, nc))
     else:
-        raise ValueError("no goal 'G' is reachable from the start 'S' without stepping on a mine 'M'")
+        blockers = "walls '#' and mines 'M'" if "M" in cells else "walls '#'"
+        raise ValueError(f"no goal 'G' is reachable from the start 'S': {blockers} cut it off")
     n_powers = cells.count("P")
     if n_powers > MAX_POWERS:
         raise ValueError(f"map has {n_powers} power cells 'P'; at most {MAX_POWERS} powers are allowed")

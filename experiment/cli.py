@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 from typing import Any
 
@@ -184,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
             refuse({"--render": args.render or None, "--gif": args.gif}, "goes only with --evaluate DIR")
             mode = resume_mode if args.resume is not None else train_mode
             result = mode(args, sets, progress, verbose)
+    except BrokenPipeError:  # stdout's reader left (`| head`): stop quietly, as Unix tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return 141
     except BAD_INPUT as e:
         print(f"train.py: error: {' '.join(str(e).split()) or type(e).__name__}", file=sys.stderr)
         return 2

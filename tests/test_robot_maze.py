@@ -274,8 +274,10 @@ def test_time_limit_truncates_at_100_steps() -> None:
         pytest.param(["..G", "..."], "no start", id="no-start"),
         pytest.param(["S.G", "..S"], "several start", id="several-starts"),
         pytest.param(["S..", "..."], "no goal", id="no-goal"),
-        pytest.param(["S.M.G"], "reachable", id="goal-behind-a-mine"),
-        pytest.param(["S#G", ".#."], "reachable", id="goal-walled-off"),
+        pytest.param(
+            ["S.M.G"], "reachable from the start 'S': walls '#' and mines 'M'", id="goal-behind-a-mine"
+        ),
+        pytest.param(["S#G", ".#."], "reachable from the start 'S': walls '#' cut", id="goal-walled-off"),
         pytest.param(["SPPPPPPPPPPPG"], "at most 10 powers", id="eleven-powers"),
     ],
 )

@@ -47,3 +47,18 @@ def test_an_env_argument_spelled_as_in_python_is_that_value():
 
     _, env_kwargs = split_sets(["env.is_slippery=False", "env.slip=None", "env.map=True", "env.name=x"])
     assert env_kwargs == {"is_slippery": False, "slip": None, "map": True, "name": "x"}
+
+
+def test_a_reader_that_leaves_early_stops_train_py_quietly(tmp_path):
+    """`train.py --evaluate DIR --render | head -1`: no "Broken pipe" error line, Unix's SIGPIPE status."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    run = _run(tmp_path)
+    train = Path(__file__).resolve().parents[1] / "train.py"
+    args = [sys.executable, str(train), "--evaluate", str(run), "--render", "--episodes", "20"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader is gone before the first line: every write fails
+    assert proc.wait(timeout=120) == 141
+    assert proc.stderr.read() == b""

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents import QLearning, load_agent, saving
+from agents import QLearning, load_agent, space_json
 
 MAZE = "RobotMaze-v0"
 
@@ -57,6 +57,27 @@ def test_saving_onto_a_file_is_refused(tmp_path) -> None:
     (tmp_path / "f").write_text("x")
     with pytest.raises(ValueError, match="not a directory"):
         QLearning(MAZE).save(tmp_path / "f")
+
+
+def test_a_save_replaces_only_the_files_of_the_save_it_finds(tmp_path) -> None:
+    agent = QLearning(MAZE, seed=0).learn(50)
+    agent.save(tmp_path / "s")
+    agent.save(tmp_path / "s")  # a save over a save: replaced
+    (tmp_path / "s" / "my_results.npz").write_bytes(b"mine")  # a user's file beside the save
+    with pytest.raises(ValueError, match="holds 'my_results.npz', which a save would delete"):
+        agent.save(tmp_path / "s")
+    assert (tmp_path / "s" / "my_results.npz").read_bytes() == b"mine"
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "config.json").write_text('{"theme": "dark"}')  # not a save's config.json
+    with pytest.raises(ValueError, match="holds no save"):
+        agent.save(tmp_path / "notes")
+    old = tmp_path / "old"  # a save from before config.json listed its files: its own files replaced
+    agent.save(old)
+    config = json.loads((old / "config.json").read_text())
+    del config["files"]
+    (old / "config.json").write_text(json.dumps(config))
+    agent.save(old)
+    assert json.loads((old / "config.json").read_text())["files"] == sorted(p.name for p in old.iterdir())
 
 
 @pytest.fixture
@@ -126,19 +147,19 @@ def test_spaces_round_trip_with_infinite_bounds() -> None:
     import gymnasium as gym
 
     space = gym.make("CartPole-v1").observation_space
-    desc = json.loads(json.dumps(saving.space_to_json(space), allow_nan=False))
-    saving.check_space_fits("observation", desc, space)
+    desc = json.loads(json.dumps(space_json.space_to_json(space), allow_nan=False))
+    space_json.check_space_fits("observation", desc, space)
     bounds = r"Box\(\[-4.8, -inf, -0.418879, -inf\], \[4.8, inf, 0.418879, inf\], shape=\(4,\)\)"
     with pytest.raises(ValueError, match=bounds + r".*Discrete\(3\)"):
-        saving.check_space_fits("observation", desc, gym.spaces.Discrete(3))
+        space_json.check_space_fits("observation", desc, gym.spaces.Discrete(3))
     Box = gym.spaces.Box
     narrow, wide = (Box(-0.1, 0.1, (1,), dtype) for dtype in (np.float32, np.float64))
-    saving.check_space_fits("action", saving.space_to_json(narrow), wide)  # the same bounds in float64: fits
+    space_json.check_space_fits("action", space_json.space_to_json(narrow), wide)  # float64 bounds: fit
     high = np.array([5.0, *[1.0] * 9], np.float32)
     other = high.copy()
     other[4] = 2.0  # both print as Box(0, [5, 1, ..., 1], shape=(10,)): the message names the bound
     with pytest.raises(ValueError, match=r"shape=\(10,\)\), whose high\[4\] is 2.0 where the save's is 1.0"):
-        saving.check_space_fits("observation", saving.space_to_json(Box(0, high)), Box(0, other))
+        space_json.check_space_fits("observation", space_json.space_to_json(Box(0, high)), Box(0, other))
 
 
 KILL_LOOP = textwrap.dedent(
