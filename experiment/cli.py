@@ -25,7 +25,7 @@ from typing import Any
 
 from agents.registry import AGENTS
 from experiment import sweep
-from experiment.inputs import BAD_INPUT, UsageError, refuse, split_sets, typed
+from experiment.inputs import BAD_INPUT, UsageError, parse_seeds, refuse, split_sets, typed
 from experiment.playback import evaluate_save
 from experiment.runs import RunSpec, resume_run, start_run
 
@@ -143,8 +143,9 @@ def resume_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbo
     refuse(planned, "cannot be used with --resume: the run's or the sweep's plan decides it")
     if sweep.is_sweep(args.resume):
         refuse({"--out": args.out}, "cannot be used with --resume of a sweep: it resumes in its own folder")
-        refuse({"--timesteps": args.timesteps, **{f"--{k}": v for k, v in _settings(args).items()}},
-               "cannot be used with --resume of a sweep: its plan decides it")  # fmt: skip
+        flags = {"--" + k.replace("_", "-"): v for k, v in _settings(args).items()}  # --eval-every, ...
+        flags["--timesteps"] = args.timesteps
+        refuse(flags, "cannot be used with --resume of a sweep: its plan decides it")
         return sweep.resume_sweep(args.resume, verbose=verbose, **_backend(args))
     refuse(_sweep_flags(args), "goes only with a sweep")
     if args.timesteps is None:
@@ -159,7 +160,7 @@ def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbos
     settings = {k: v for k, v in _settings(args).items() if v is not None}
     if args.seeds is not None or args.grid:
         refuse({"--seed": args.seed}, "cannot be used with --seeds")
-        seeds = sweep.parse_seeds(args.seeds if args.seeds is not None else "0")
+        seeds = parse_seeds(args.seeds if args.seeds is not None else "0")
         return sweep.run_sweep(
             agent, env, seeds=seeds, grid=args.grid, out=args.out, sets=sets, verbose=verbose,
             timesteps=args.timesteps, **settings, **_backend(args),

@@ -50,6 +50,13 @@ def refuse_if_held(folder: Path) -> None:
         os.close(fd)
 
 
+def refuse_if_held_above(folder: Path) -> None:
+    """`refuse_if_held` for every folder above `folder`: a live sweep holds its OUT, not the run folders in
+    it, and only its own workers may write there (a user's run there would be wiped or mixed)."""
+    for parent in Path(folder).resolve().parents:
+        refuse_if_held(parent)
+
+
 def _lock(fd: int, folder: Path, tries: int) -> bool:
     """True once locked, False where flock is not supported; UsageError if another process holds it.
     A driver tries for a second: another's `refuse_if_held` holds the lock for microseconds only."""

@@ -112,3 +112,51 @@ def refuse(given: dict[str, Any], why: str) -> None:
     for flag, value in given.items():
         if value is not None:
             raise UsageError(f"{flag} {why}")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """ "0-4" -> [0, 1, 2, 3, 4]; "1,3,7" -> [1, 3, 7]; the two mixed: "0-2,9"."""
+    if not text.strip():
+        raise ValueError(f"--seeds {text!r} names no seed")
+    seeds: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            raise ValueError(f"--seeds {text!r} has an empty item between commas")
+        try:
+            if "-" in part[1:]:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                seeds.extend(range(lo, hi + 1))
+            else:
+                seeds.append(int(part))
+        except ValueError:
+            raise ValueError(f"--seeds {text!r}: use a range such as 0-4 or a list such as 1,3,7") from None
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds {text!r} names a seed twice")
+    if min(seeds) < 0 or max(seeds) >= cfg.MAX_SEED:
+        raise ValueError(f"--seeds {text!r}: seeds are integers in [0, 2**32 - 1]")
+    return seeds
+
+
+def map_files(sets: list[str], grid: list[str]) -> dict[str, list[str]]:
+    """Every map file of a sweep's plan (`--map`, `--set desc_file=`, `--grid desc_file=`), with its rows."""
+    paths = [v.strip() for k, _, v in (item.partition("=") for item in sets) if k.strip() == "desc_file"]
+    for key, _, values in (item.partition("=") for item in grid):
+        if key.strip() == "desc_file":
+            paths += [p.strip() for p in values.split(",") if p.strip()]
+    return {path: read_map(path) for path in paths}
+
+
+def check_map_files(recorded: dict[str, list[str]]) -> None:
+    """A resumed sweep must read the maps its finished runs were trained on, not an edited file."""
+    for path, rows in recorded.items():
+        try:
+            same = read_map(path) == rows
+        except OSError:
+            same = False
+        if not same:
+            raise UsageError(
+                f"the map file {path} is gone or has changed since this sweep began (from this folder): "
+                "put it back as it was to resume, or start a new sweep"
+            )

@@ -237,6 +237,10 @@ def install(data: bytes, out: str | os.PathLike) -> None:
 
 # ---- the sweep ---------------------------------------------------------------------------------------------
 
+RESTART_WAIT = float(os.environ.get("KAC_RAY_RESTART_WAIT", "120"))
+"""Seconds a sweep with no run going waits for a dead worker to come back (Ray restarts it where a CPU is
+free; with every node gone its restart waits forever) before it stops with ClusterError."""
+
 
 def run(
     jobs: list[Job],
@@ -275,15 +279,22 @@ def _dispatch(jobs, actors, retries, on_done) -> list[dict[str, Any]]:
     idle = list(actors)
     running: dict[Any, tuple[Any, int]] = {}
     waking: dict[Any, Any] = {}  # ready() call -> its actor, after a death
+    stalled = time.monotonic()  # since when no run has been going
     while todo or running:
         while todo and idle:
             actor, index = idle.pop(), todo.popleft()
             attempts[index] += 1
             job = jobs[index]
             running[actor.run.remote(job.fn, job.kwargs, job.out is not None)] = (actor, index)
+        gone = "every Ray worker of this sweep is gone and none came back"
         if not running and not idle and not waking:
-            raise ClusterError("every Ray worker of this sweep is gone and none came back")
-        [ref], _ = ray.wait([*running, *waking], num_returns=1)
+            raise ClusterError(gone)
+        stalled = stalled if not running else time.monotonic()
+        wait = None if running else max(0.0, RESTART_WAIT - (time.monotonic() - stalled))
+        ready, _ = ray.wait([*running, *waking], num_returns=1, timeout=wait)
+        if not ready:  # only restarts pending, for RESTART_WAIT: no node left that can run one
+            raise ClusterError(f"{gone} within {RESTART_WAIT:g} s: add a node, then --resume the sweep")
+        [ref] = ready
         if ref in waking:
             actor = waking.pop(ref)
             try:

@@ -20,18 +20,10 @@ import gymnasium as gym
 import numpy as np
 
 from agents import config as cfg
-from agents import saving
+from agents import registry, saving
 from agents.base import read_config
 from agents.evaluation import evaluate
-from agents.registry import (
-    CLASSES,
-    agent_name,
-    is_tabular,
-    load_agent,
-    preset,
-    preset_timesteps,
-    with_overrides,
-)
+from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset, preset_timesteps
 from experiment import figures, folder_lock, maze_figures
 from experiment.exact import exact_check, exact_line
 from experiment.inputs import UsageError, make_env, positive_count
@@ -109,15 +101,18 @@ def write_run(out: Path, run: dict[str, Any]) -> None:
     saving.write_json(out / "run.json", run, allow_nan=True)
 
 
-def check_new_out(out: Path) -> None:
-    """A new run or sweep needs a new or empty folder. A file there is named as one: "not empty" and
-    "--resume" would send the user after a folder that is not there."""
+def check_new_out(out: Path, sweep_job: bool = False) -> None:
+    """A new run or sweep needs a new or empty folder, in no folder a live driver holds (but a sweep's own
+    job's, in its OUT). A file there is named as one: "not empty" and "--resume" would send the user after
+    a folder that is not there."""
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file, not a folder: choose a new folder for --out")
     blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
     if blocking is not None:
         raise UsageError(f"--out {out} is inside {blocking}, which is a file: choose a new folder for --out")
     folder_lock.refuse_if_held(out)
+    if not sweep_job:
+        folder_lock.refuse_if_held_above(out)
     check_empty(out)
 
 
@@ -168,22 +163,30 @@ def check_spec(spec: RunSpec) -> None:
     env = make_env(spec.env, spec.env_kwargs)
     env.close()
     cls.check_spaces(env.observation_space, env.action_space)
-    hyperparameters = with_overrides(preset(spec.agent, spec.env)["hyperparameters"], spec.hyperparameters)
+    entry = preset(spec.agent, spec.env)["hyperparameters"]
+    hyperparameters = registry.with_overrides(entry, spec.hyperparameters)
     cfg.make_config(cls.Config, cls.__name__, hyperparameters)
 
 
 def start_run(
-    spec: RunSpec, out: str | os.PathLike | None = None, *, progress: bool = False, verbose: bool = True
+    spec: RunSpec,
+    out: str | os.PathLike | None = None,
+    *,
+    progress: bool = False,
+    verbose: bool = True,
+    sweep_job: bool = False,
 ) -> dict[str, Any]:
-    """Train a new run into a new run folder; returns the JSON result (see `report`)."""
+    """Train a new run into a new run folder; returns the JSON result (see `report`). `sweep_job`: a run of
+    the sweep whose driver holds the folder above."""
     cls = quiet_agent_class(spec.agent)
     entry = preset(spec.agent, spec.env)
     check_counts(spec)
     out = Path(out) if out is not None else default_out(spec.env, spec.agent, spec.seed)
-    check_new_out(out)
+    check_new_out(out, sweep_job)
     env = make_env(spec.env, spec.env_kwargs)
     timesteps = spec.timesteps or preset_timesteps(entry, env) or DEFAULT_TIMESTEPS
-    learner = cls(env, seed=spec.seed, **with_overrides(entry["hyperparameters"], spec.hyperparameters))
+    hyperparameters = registry.with_overrides(entry["hyperparameters"], spec.hyperparameters)
+    learner = cls(env, seed=spec.seed, **hyperparameters)
     every = max(1, timesteps // 10) if spec.eval_every is None else spec.eval_every
     settled = dataclasses.replace(
         spec,
@@ -216,8 +219,7 @@ def resume_run(
     """
     positive_count("--timesteps", timesteps)
     folder_lock.refuse_if_held(Path(folder))
-    if Path(folder).name in ("model", "checkpoint", "best"):  # a save inside a run folder a driver may hold
-        folder_lock.refuse_if_held(Path(folder).parent)
+    folder_lock.refuse_if_held_above(Path(folder))  # its run folder's driver, or a live sweep's
     if never_saved(Path(folder)):
         raise UsageError(f"{folder} {NEVER_SAVED}")
     home = run_folder_of(saving.resolve_save(folder))
@@ -303,7 +305,7 @@ def train(
 
 def run_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
     """One run of a sweep, from JSON: what a backend's worker calls."""
-    return start_run(RunSpec.from_json(spec), out, progress=False, verbose=False)
+    return start_run(RunSpec.from_json(spec), out, progress=False, verbose=False, sweep_job=True)
 
 
 # ---- results ------------------------------------------------------------------------------------------

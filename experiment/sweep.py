@@ -18,41 +18,23 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from agents import config as cfg
 from agents import saving
 from experiment import figures, folder_lock
 from experiment.backends import run_many
-from experiment.inputs import BAD_INPUT, check_env_id, positive_count, split_sets, typed
+from experiment.inputs import (
+    BAD_INPUT,
+    check_env_id,
+    check_map_files,
+    map_files,
+    positive_count,
+    split_sets,
+    typed,
+)
 from experiment.jobs import Job, clear_unfinished, is_finished, read_result, write_result
 from experiment.runs import RunSpec, check_empty, check_new_out, check_spec, default_out, run_job
 from experiment.stats import aggregate
 
 # ---- what to run ----------------------------------------------------------------------------------------
-
-
-def parse_seeds(text: str) -> list[int]:
-    """ "0-4" -> [0, 1, 2, 3, 4]; "1,3,7" -> [1, 3, 7]; the two mixed: "0-2,9"."""
-    if not text.strip():
-        raise ValueError(f"--seeds {text!r} names no seed")
-    seeds: list[int] = []
-    for part in (p.strip() for p in text.split(",")):
-        if not part:
-            raise ValueError(f"--seeds {text!r} has an empty item between commas")
-        try:
-            if "-" in part[1:]:
-                lo, hi = (int(x) for x in part.split("-", 1))
-                if hi < lo:
-                    raise ValueError
-                seeds.extend(range(lo, hi + 1))
-            else:
-                seeds.append(int(part))
-        except ValueError:
-            raise ValueError(f"--seeds {text!r}: use a range such as 0-4 or a list such as 1,3,7") from None
-    if len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds {text!r} names a seed twice")
-    if min(seeds) < 0 or max(seeds) >= cfg.MAX_SEED:
-        raise ValueError(f"--seeds {text!r}: seeds are integers in [0, 2**32 - 1]")
-    return seeds
 
 
 def split_values(text: str) -> list[str]:
@@ -129,6 +111,7 @@ def plan_points(plan: dict[str, Any]) -> list[tuple[str, dict[str, Any], RunSpec
 
     Bad values are refused here, before any run starts, not in one worker after the others have run.
     """
+    check_map_files(plan.get("map_files", {}))  # a resume reads the map files again
     points = []
     for point in parse_grid(plan["grid"]):
         hyper, env_kwargs = split_sets([*plan["sets"], *(f"{k}={v}" for k, v in point.items())])
@@ -187,6 +170,7 @@ def run_sweep(
     both = sorted(keys[0] & keys[1])  # the grid's values would win without a word (old plans resume so)
     if both:
         raise ValueError(f"--set {both[0]} and --grid {both[0]}: give one of them")
+    plan["map_files"] = map_files(plan["sets"], plan["grid"])
     plan_runs(plan)
     out = Path(out) if out is not None else default_out(env, agent, "sweep")
     check_new_out(out)

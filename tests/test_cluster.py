@@ -149,3 +149,40 @@ def test_train_py_sweeps_on_the_cluster_as_it_does_locally(cluster, tmp_path):
             p.name for p in folder.iterdir()
         }
     assert (out / "summary.json").is_file() and (out / "learning_curves.png").is_file()
+
+
+def test_a_sweep_that_loses_every_worker_node_stops_with_the_reason(tmp_path):
+    """The only worker node dies mid-sweep: Ray would restart its actors where a CPU is free, and there is
+    none, so the driver waited forever. It now stops after RESTART_WAIT, exit 2, one line."""
+    import subprocess
+
+    base = Path(tempfile.mkdtemp(prefix="kac-ray-"))
+    lost = ray_cluster.start(base)
+    driver = None
+    try:
+        out = tmp_path / "OUT"
+        sweep = [sys.executable, str(ray_cluster.ROOT / "train.py"), "--agent", "q-learning"]
+        sweep += ["--env", "RobotMaze-v0", "--seeds", "0-5", "--timesteps", "30000", "--set", "env.slip=0.2"]
+        sweep += ["--backend", "ray", "--ray-address", lost.address, "--out", str(out), "--no-progress"]
+        env = lost.driver_env(KAC_RAY_RESTART_WAIT="20")
+        driver = subprocess.Popen(sweep, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 240
+        while (
+            not list(out.glob("seed_*/result.json")) and driver.poll() is None and time.monotonic() < deadline
+        ):
+            time.sleep(0.3)
+        assert driver.poll() is None, "the sweep ended before the node was lost"
+        os.killpg(lost.processes["worker"].pid, signal.SIGKILL)  # the machine is gone
+        _, err = driver.communicate(timeout=240)
+        errors = [line for line in err.splitlines() if line.startswith("train.py: error")]
+        assert driver.returncode == 2, err[-2000:]
+        assert errors == [
+            "train.py: error: every Ray worker of this sweep is gone and none came back within 20 s: "
+            "add a node, then --resume the sweep"
+        ]
+    finally:
+        if driver is not None and driver.poll() is None:
+            driver.kill()
+        left = lost.stop()
+        shutil.rmtree(base, ignore_errors=True)
+        assert left == [], f"processes of the test cluster still alive: {left}"

@@ -62,3 +62,54 @@ def test_a_reader_that_leaves_early_stops_train_py_quietly(tmp_path):
     proc.stdout.close()  # the reader is gone before the first line: every write fails
     assert proc.wait(timeout=120) == 141
     assert proc.stderr.read() == b""
+
+
+def test_a_live_sweeps_run_folders_are_its_own(tmp_path):
+    """A user's resume of a live sweep's run, or a new run into a folder it has planned, is refused: the sweep
+    would wipe it, or summarise a run it did not make. The sweep's own jobs go on."""
+    from experiment import folder_lock
+    from experiment.runs import run_job
+
+    spec = RunSpec("q-learning", "RobotMaze-v0", timesteps=300, eval_every=0, episodes=1)
+    out = tmp_path / "sweep"
+    start_run(spec, out / "seed_0", verbose=False)
+    with folder_lock.holding(out):  # as the sweep's driver holds its OUT
+        with pytest.raises(UsageError, match="is in use by a live run or sweep"):
+            resume_run(out / "seed_0", 100, verbose=False)
+        with pytest.raises(UsageError, match="is in use by a live run or sweep"):
+            start_run(spec, out / "seed_1", verbose=False)
+        assert not (out / "seed_1").exists()
+        job = json.loads(json.dumps(spec.__dict__))
+        assert run_job(job, str(out / "seed_2"))["num_timesteps"] == 300  # the sweep's own job
+    assert resume_run(out / "seed_0", 100, verbose=False)["num_timesteps"] == 400  # the sweep is over
+
+
+def test_a_sweep_resumes_only_on_the_map_files_it_began_with(tmp_path, monkeypatch):
+    from experiment.sweep import resume_sweep, run_sweep
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "my.map").write_text("S.G\n...\n")
+    out = tmp_path / "sweep"
+    options = {"timesteps": 200, "eval_every": 0, "episodes": 1, "workers": 1, "verbose": False}
+    run_sweep(
+        "q-learning", "RobotMaze-v0", seeds=[0, 1], grid=[], sets=["desc_file=my.map"], out=out, **options
+    )
+    assert resume_sweep(out, workers=1, verbose=False)["seeds"]  # the same file: resumes
+    (tmp_path / "my.map").write_text("S...G\n.....\n")  # edited: finished runs were on the old map
+    with pytest.raises(UsageError, match="the map file my.map is gone or has changed since this sweep began"):
+        resume_sweep(out, workers=1, verbose=False)
+
+
+def test_a_sweep_resume_names_the_flags_as_typed(tmp_path, capsys):
+    from experiment.cli import main
+    from experiment.sweep import run_sweep
+
+    out = tmp_path / "sweep"
+    run_sweep(
+        "q-learning", "RobotMaze-v0", seeds=[0], grid=[], out=out, timesteps=100, workers=1, verbose=False
+    )
+    capsys.readouterr()
+    assert main(["--resume", str(out), "--checkpoint-every", "5"]) == 2
+    assert capsys.readouterr().err.startswith(
+        "train.py: error: --checkpoint-every cannot be used with --resume"
+    )

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from agents import make_agent
+from experiment.inputs import parse_seeds
 from experiment.stats import aggregate, bootstrap_ci, iqm
-from experiment.sweep import parse_grid, parse_seeds, plan_runs, point_name, run_sweep
+from experiment.sweep import parse_grid, plan_runs, point_name, run_sweep
 
 
 def test_parse_seeds() -> None:
