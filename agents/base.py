@@ -91,9 +91,9 @@ class Agent:
     Config: ClassVar[type]
     registry: ClassVar[dict[str, type[Agent]]] = {}
     """Every Agent class by name (a save's tag), so load_agent finds a user's subclass once imported."""
-    retired_hyperparameters: ClassVar[dict[str, Any]] = {}
-    added_hyperparameters: ClassVar[dict[str, Any]] = {}
-    """Names a version dropped, and names added since older saves, with the values they behaved by."""
+    retired_hyperparameters: ClassVar[dict[str, Any]] = {}  # names dropped, with the value they behaved by
+    added_hyperparameters: ClassVar[dict[str, Any]] = {}  # names added since older saves, the same
+    max_seed: ClassVar[float] = math.inf  # the deep agents': Keras takes no seed of 2**32 or more
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -107,8 +107,8 @@ class Agent:
         self.check_spaces(self.observation_space, self.action_space)
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
             raise TypeError(f"seed must be an integer or None, got {seed!r}")
-        if seed is not None and not 0 <= seed < cfg.MAX_SEED:  # numpy would not name it
-            raise ValueError(f"seed must be an integer in [0, 2**32 - 1] or None, got {seed!r}")
+        if seed is not None and not 0 <= seed < self.max_seed:  # numpy would not name it
+            raise ValueError(f"seed must be an integer in [0, {self.max_seed}) or None, got {seed!r}")
         self.seed = None if seed is None else int(seed)
         self.num_timesteps = 0
         self.episode_returns: list[float] = []

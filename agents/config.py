@@ -11,7 +11,7 @@ from typing import Any, Literal
 import numpy as np
 
 MAX_SEED = 2**32
-"""Seeds are below it: Keras's keras.utils.set_random_seed takes no larger, so no agent does."""
+"""The deep agents' seeds are below it: Keras's keras.utils.set_random_seed takes no larger."""
 
 
 def _hints(cls: type) -> dict[str, Any]:

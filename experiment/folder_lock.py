@@ -54,7 +54,12 @@ def refuse_if_held_above(folder: Path) -> None:
     """`refuse_if_held` for every folder above `folder`: a live sweep holds its OUT, not the run folders in
     it, and only its own workers may write there (a user's run there would be wiped or mixed)."""
     for parent in Path(folder).resolve().parents:
-        refuse_if_held(parent)
+        try:  # only a folder of ours: a user's own `flock .lock` around train.py is not a driver
+            ours = (parent / "sweep.json").is_file() or (parent / "run.json").is_file()
+        except OSError:  # a folder we may not look into holds no driver of ours
+            ours = False
+        if ours:
+            refuse_if_held(parent)
 
 
 def _lock(fd: int, folder: Path, tries: int) -> bool:

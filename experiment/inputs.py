@@ -16,6 +16,7 @@ import gymnasium as gym
 
 import envs  # noqa: F401 - registers RobotMaze-v0
 from agents import config as cfg
+from agents.registry import preset
 from experiment.quiet import quiet_agent_class
 
 BAD_INPUT = (ValueError, TypeError, OSError, gym.error.Error, FloatingPointError)
@@ -134,8 +135,8 @@ def parse_seeds(text: str) -> list[int]:
             raise ValueError(f"--seeds {text!r}: use a range such as 0-4 or a list such as 1,3,7") from None
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds {text!r} names a seed twice")
-    if min(seeds) < 0 or max(seeds) >= cfg.MAX_SEED:
-        raise ValueError(f"--seeds {text!r}: seeds are integers in [0, 2**32 - 1]")
+    if min(seeds) < 0:
+        raise ValueError(f"--seeds {text!r}: seeds are non-negative integers")
     return seeds
 
 
@@ -160,3 +161,25 @@ def check_map_files(recorded: dict[str, list[str]]) -> None:
                 f"the map file {path} is gone or has changed since this sweep began (from this folder): "
                 "put it back as it was to resume, or start a new sweep"
             )
+
+
+def refuse_changed_meaning(agent: str, env: str, hyperparameters: dict[str, Any]) -> None:
+    """A sweep planned before 2026-12-25 whose values mean something else since: its redone runs would not
+    train as its finished ones did, so its resume is refused (a new sweep, or the older version, ends it)."""
+    given = preset(agent, env)["hyperparameters"]
+    changed = [f"{key.removesuffix('_per_state')}_steps" for key in given if key.endswith("_per_state")]
+    changed = [
+        key for key in changed if key in hyperparameters and f"{key[:-6]}_per_state" not in hyperparameters
+    ]
+    values = {**given, **hyperparameters}
+    if (
+        agent == "tabular-actor-critic"
+        and values.get("credit") == "inverse"
+        and "inverse_credit_floor" not in values
+    ):
+        changed.append("credit='inverse' (no longer floored at 1/2 by default)")
+    if changed:
+        raise UsageError(
+            f"this sweep was planned before 2026-12-25, and its {changed[0]} means something else since: its "
+            "unfinished runs would not train as its finished ones did; start a new sweep for them"
+        )

@@ -80,7 +80,13 @@ def evaluate_save(
     env_id = env or config.get("env_id")
     kwargs = dict(env_kwargs or {})
     if env_id == config.get("env_id"):  # its own env: the saved arguments (its map), then the user's
-        kwargs = with_saved_env_kwargs(saving.saved_env_kwargs(save, config), kwargs)
+        unsaved = set(config.get("env_kwargs_unsaved") or [])  # a save could not keep them: given now?
+        saved = (
+            config.get("env_kwargs", {})
+            if unsaved <= kwargs.keys()
+            else saving.saved_env_kwargs(save, config)
+        )
+        kwargs = with_saved_env_kwargs(dict(saved), kwargs)
     if env_id is None:
         raise UsageError(f"the save at {save} names no env: pass --env")
     eval_env = make_env(env_id, kwargs)

@@ -279,7 +279,7 @@ def _dispatch(jobs, actors, retries, on_done) -> list[dict[str, Any]]:
     idle = list(actors)
     running: dict[Any, tuple[Any, int]] = {}
     waking: dict[Any, Any] = {}  # ready() call -> its actor, after a death
-    stalled = time.monotonic()  # since when no run has been going
+    stalled: float | None = None  # since when no run has been going
     while todo or running:
         while todo and idle:
             actor, index = idle.pop(), todo.popleft()
@@ -289,8 +289,11 @@ def _dispatch(jobs, actors, retries, on_done) -> list[dict[str, Any]]:
         gone = "every Ray worker of this sweep is gone and none came back"
         if not running and not idle and not waking:
             raise ClusterError(gone)
-        stalled = stalled if not running else time.monotonic()
-        wait = None if running else max(0.0, RESTART_WAIT - (time.monotonic() - stalled))
+        if running:
+            stalled = None
+        elif stalled is None:  # the clock starts when the last run stops, however long it ran
+            stalled = time.monotonic()
+        wait = None if stalled is None else max(0.0, RESTART_WAIT - (time.monotonic() - stalled))
         ready, _ = ray.wait([*running, *waking], num_returns=1, timeout=wait)
         if not ready:  # only restarts pending, for RESTART_WAIT: no node left that can run one
             raise ClusterError(f"{gone} within {RESTART_WAIT:g} s: add a node, then --resume the sweep")

@@ -27,18 +27,24 @@ from experiment.inputs import (
     check_map_files,
     map_files,
     positive_count,
+    refuse_changed_meaning,
     split_sets,
     typed,
 )
 from experiment.jobs import Job, clear_unfinished, is_finished, read_result, write_result
+from experiment.quiet import quiet_agent_class
 from experiment.runs import RunSpec, check_empty, check_new_out, check_spec, default_out, run_job
 from experiment.stats import aggregate
 
 # ---- what to run ----------------------------------------------------------------------------------------
 
+PLAN_VERSION = 2
+"""sweep.json's format: 2 since 2026-12-25 (map files recorded, empty grid items refused); 1 has no key."""
 
-def split_values(text: str) -> list[str]:
-    """'1e-3,[64,64],true' -> ['1e-3', '[64,64]', 'true']: commas inside brackets do not split."""
+
+def split_values(text: str, strict: bool = True) -> list[str]:
+    """'1e-3,[64,64],true' -> ['1e-3', '[64,64]', 'true']: commas inside brackets do not split. `strict`
+    refuses an empty item (a plan from before 2026-12-25 dropped them, and resumes so)."""
     parts, depth, current = [], 0, ""
     for ch in text:
         depth += {"[": 1, "{": 1, "]": -1, "}": -1}.get(ch, 0)
@@ -52,17 +58,17 @@ def split_values(text: str) -> list[str]:
     if depth != 0:
         raise ValueError(f"--grid values {text!r}: unbalanced brackets")
     values = [p.strip() for p in [*parts, current]]
-    if len(values) > 1 and not all(values):  # "0.1,,0.2" or "0.1,": a value lost, as --seeds refuses
+    if strict and len(values) > 1 and not all(values):  # "0.1,,0.2" or "0.1,": as --seeds refuses
         raise ValueError(f"--grid values {text!r} have an empty item between commas")
     return [v for v in values if v]
 
 
-def parse_grid(items: Sequence[str]) -> list[dict[str, str]]:
+def parse_grid(items: Sequence[str], strict: bool = True) -> list[dict[str, str]]:
     """["lr=0.1,0.5", "hidden=[64,64],[32]"] -> the product, one dict of KEY -> value text per grid point."""
     axes: list[tuple[str, list[str]]] = []
     for item in items:
         key, sep, values = item.partition("=")
-        options = split_values(values)
+        options = split_values(values, strict)
         if not sep or not key.strip() or not options:
             raise ValueError(f"--grid {item!r}: use KEY=V1,V2,...")
         if key.strip() in dict(axes):
@@ -112,10 +118,13 @@ def plan_points(plan: dict[str, Any]) -> list[tuple[str, dict[str, Any], RunSpec
     Bad values are refused here, before any run starts, not in one worker after the others have run.
     """
     check_map_files(plan.get("map_files", {}))  # a resume reads the map files again
+    older = plan.get("version", 1) < PLAN_VERSION
     points = []
-    for point in parse_grid(plan["grid"]):
+    for point in parse_grid(plan["grid"], strict=not older):
         hyper, env_kwargs = split_sets([*plan["sets"], *(f"{k}={v}" for k, v in point.items())])
         spec = RunSpec(plan["agent"], plan["env"], env_kwargs, typed(plan["agent"], hyper), **plan["options"])
+        if older:
+            refuse_changed_meaning(spec.agent, spec.env, spec.hyperparameters)
         check_spec(spec)
         points.append((point_name(point), used_values(point, spec), spec))
     return points
@@ -157,6 +166,9 @@ def run_sweep(
     """Plan a sweep into OUT/sweep.json, then run it. `options` are RunSpec fields and the backend's
     (backend, workers, retries, ray_address)."""
     check_env_id(env)
+    highest = quiet_agent_class(agent).max_seed  # refused before any run, not in every run
+    if max(seeds) >= highest:
+        raise ValueError(f"--seeds: {agent} takes seeds below {highest} (Keras's limit), got {max(seeds)}")
     backend = {k: options.pop(k) for k in ("backend", "workers", "retries", "ray_address") if k in options}
     plan = {
         "agent": agent,
@@ -171,6 +183,7 @@ def run_sweep(
     if both:
         raise ValueError(f"--set {both[0]} and --grid {both[0]}: give one of them")
     plan["map_files"] = map_files(plan["sets"], plan["grid"])
+    plan["version"] = PLAN_VERSION
     plan_runs(plan)
     out = Path(out) if out is not None else default_out(env, agent, "sweep")
     check_new_out(out)

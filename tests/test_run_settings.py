@@ -73,6 +73,7 @@ def test_a_live_sweeps_run_folders_are_its_own(tmp_path):
     spec = RunSpec("q-learning", "RobotMaze-v0", timesteps=300, eval_every=0, episodes=1)
     out = tmp_path / "sweep"
     start_run(spec, out / "seed_0", verbose=False)
+    (out / "sweep.json").write_text("{}")  # a sweep folder
     with folder_lock.holding(out):  # as the sweep's driver holds its OUT
         with pytest.raises(UsageError, match="is in use by a live run or sweep"):
             resume_run(out / "seed_0", 100, verbose=False)
@@ -82,6 +83,27 @@ def test_a_live_sweeps_run_folders_are_its_own(tmp_path):
         job = json.loads(json.dumps(spec.__dict__))
         assert run_job(job, str(out / "seed_2"))["num_timesteps"] == 300  # the sweep's own job
     assert resume_run(out / "seed_0", 100, verbose=False)["num_timesteps"] == 400  # the sweep is over
+    with folder_lock.holding(tmp_path):  # a user's own `flock .lock train.py ...` in a folder not ours
+        assert start_run(spec, tmp_path / "mine", verbose=False)["num_timesteps"] == 300
+
+
+def test_a_sweep_planned_before_the_plan_had_a_version_resumes_as_it_ran(tmp_path):
+    from experiment.sweep import resume_sweep, run_sweep
+
+    options = {"timesteps": 200, "eval_every": 0, "episodes": 1, "workers": 1, "verbose": False}
+    out = tmp_path / "old"
+    run_sweep("q-learning", "RobotMaze-v0", seeds=[0], grid=["gamma=0.9,0.99"], out=out, **options)
+    plan = json.loads((out / "sweep.json").read_text())
+    del plan["version"], plan["map_files"]
+    plan["grid"] = ["gamma=0.9,0.99,"]  # an empty item, which older plans dropped
+    (out / "sweep.json").write_text(json.dumps(plan))
+    assert len(resume_sweep(out, workers=1, verbose=False)["seeds"]) == 2
+    plan["sets"] = [
+        "epsilon_decay_steps=100"
+    ]  # under a preset's epsilon_decay_per_state: meant max(100, ...)
+    (out / "sweep.json").write_text(json.dumps(plan))
+    with pytest.raises(UsageError, match="planned before 2026-12-25, and its epsilon_decay_steps means"):
+        resume_sweep(out, workers=1, verbose=False)
 
 
 def test_a_sweep_resumes_only_on_the_map_files_it_began_with(tmp_path, monkeypatch):

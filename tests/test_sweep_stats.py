@@ -70,6 +70,7 @@ def test_grid_points_are_the_values_the_runs_use() -> None:
         "grid": grid,
         "sets": [],
         "options": {},
+        "version": 2,  # a plan of today's: an older one with epsilon_decay_steps on a preset is refused
     }
     runs = plan_runs(plan)
     assert [r["point"] for r in runs] == [
@@ -133,11 +134,12 @@ def test_bootstrap_interval_of_a_worked_example() -> None:
 
 def test_a_sweep_refuses_bad_values_before_any_run_and_leaves_no_out(tmp_path) -> None:
     """Range checks (the agent's Config, the env, the counts, the spaces) and --workers, before any worker."""
-    for bad in ("-3", "4294967296"):  # a deep agent's Keras takes no seed of 2**32 or more: none does
-        with pytest.raises(ValueError, match=r"seeds are integers in \[0, 2\*\*32 - 1\]"):
-            parse_seeds(bad)
-    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*32 - 1\]"):
-        make_agent("q-learning", "RobotMaze-v0", seed=2**32)
+    with pytest.raises(ValueError, match="seeds are non-negative"):
+        parse_seeds("-3")
+    with pytest.raises(ValueError, match=r"--seeds: dqn takes seeds below 4294967296 \(Keras's limit\)"):
+        run_sweep("dqn", "CartPole-v1", seeds=[2**32], grid=[], out=tmp_path / "big", verbose=False)
+    assert not (tmp_path / "big").exists()
+    assert make_agent("q-learning", "RobotMaze-v0", seed=2**40).seed == 2**40  # numpy takes any; Keras not
     plan = {"agent": "q-learning", "env": "RobotMaze-v0", "seeds": [0], "grid": [], "options": {}}
     for sets, message in (
         (["learning_rate=-1"], "learning_rate must be > 0"),

@@ -209,8 +209,10 @@ def test_numbers_from_numpy_are_taken_and_infinite_or_fractional_ones_refused() 
         DQN("CartPole-v1", learning_rate=float("inf"))
     with pytest.raises(ValueError, match="total_timesteps must be a positive integer"):
         agent.learn(1.5)
-    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*32 - 1\]"):
+    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, inf\)"):
         QLearning(MAZE, seed=-1)
+    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 4294967296\)"):  # Keras's limit
+        DQN("CartPole-v1", seed=2**32)
 
 
 def test_an_observation_outside_a_discrete_space_is_refused() -> None:

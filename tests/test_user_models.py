@@ -99,6 +99,9 @@ def test_models_that_cannot_work_are_refused_by_name():
     layer = keras.Model(inputs, keras.layers.Softmax()(keras.layers.Dense(2)(inputs)))
     with pytest.raises(ValueError, match="ends in a softmax"):
         _actor_critic_with(layer)
+    head = keras.Sequential([keras.Input((4,)), keras.layers.Dense(2, activation="softmax")])
+    with pytest.raises(ValueError, match="ends in a softmax"):  # inside a nested model
+        _actor_critic_with(keras.Model(inputs, head(inputs)))
     index = keras.Input((1,), dtype="int64")  # Keras' Embedding idiom: the agent feeds shape (batch,)
     embedded = keras.layers.Flatten()(keras.layers.Embedding(16, 4)(index))
     with pytest.raises(ValueError, match=r"keras.Input\(shape=\(\), dtype='int64'\)"):

@@ -45,8 +45,8 @@ class ActorCritic(Agent):
     """A2C with separate actor and critic networks; Discrete or Box observations and actions."""
 
     Config = ActorCriticConfig
-    # 0.1's "native" mode (next-step autoreset) is gone
-    retired_hyperparameters: ClassVar[dict[str, Any]] = {"vectorization": "sync"}
+    retired_hyperparameters: ClassVar[dict[str, Any]] = {"vectorization": "sync"}  # 0.1's next-step autoreset
+    max_seed = networks.MAX_SEED  # Keras's limit
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:

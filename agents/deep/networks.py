@@ -19,6 +19,7 @@ import keras
 import numpy as np
 import tensorflow as tf
 
+from agents.config import MAX_SEED as MAX_SEED  # seed_everything's limit
 from agents.deep import model_files
 
 
@@ -186,6 +187,8 @@ def check_model(
             "index, a batch of shape (batch,): start it with keras.Input(shape=(), dtype='int64')"
         )
     last = getattr(getattr(outputs[0], "_keras_history", None), "operation", None)
+    while isinstance(last, keras.Model):  # a nested model's own last layer
+        last = getattr(getattr(last.outputs[0], "_keras_history", None), "operation", None)
     if logits and (
         isinstance(last, keras.layers.Softmax)
         or getattr(last, "activation", None) is keras.activations.softmax

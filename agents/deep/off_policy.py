@@ -32,6 +32,7 @@ from agents.replay import Batch, ReplayBuffer
 class OffPolicyAgent(Agent):
     """Learning from replay; subclasses set `networks` and `acting_network`, and write the update."""
 
+    max_seed = networks.MAX_SEED  # Keras's limit (the module: read before the attribute below shadows it)
     networks: ClassVar[dict[str, str]] = {}
     """Online network attribute -> the method that builds it (e.g. {"q_network": "build_q_network"})."""
     acting_network: ClassVar[str] = ""
