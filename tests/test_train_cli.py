@@ -97,8 +97,7 @@ def maze_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     """Q-learning on the default maze: enough steps to find the optimal route (return 93)."""
     tmp = tmp_path_factory.mktemp("maze")
     args = ["--timesteps", "6000", "--eval-every", "1000", "--checkpoint-every", "2500", "--episodes", "5"]
-    # a constant step and no optimism: the preset is made for the random family's budgets (50k steps and
-    # up), this fixture for a run of 6,000 steps on the default map
+    # a constant step, no optimism: the preset is for the random family's 50k+ steps, this for 6,000 here
     quick = ["initial_value=0", "learning_rate_decay=0", "epsilon_decay_per_state=0", "epsilon_end=0.01"]
     args += [arg for kv in quick for arg in ("--set", kv)]
     proc = run(*MAZE, *args, "--out", str(tmp / "run"), "--json", cwd=tmp)
