@@ -110,18 +110,23 @@ def preset_envs(name: str) -> list[str]:
 
 
 def with_overrides(preset_hyperparameters: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
-    """A preset's hyperparameters, then the user's `overrides`.
+    """A preset's hyperparameters, then the user's `overrides`, without the preset's `lengthening`."""
+    dropped = lengthening(preset_hyperparameters, overrides)
+    return {**preset_hyperparameters, **dict.fromkeys(dropped, 0.0), **overrides}
 
-    A length the user sets is that length: a preset's `X_per_state` lengthens `X_steps` to max(X_steps,
-    X_per_state x states) (epsilon's decay, say), so an override of `X_steps` alone drops the preset's
-    `X_per_state`. Otherwise `epsilon_decay_steps=0` would not keep epsilon constant, as the contract says.
-    """
-    merged = {**preset_hyperparameters, **overrides}
-    for key in preset_hyperparameters:
-        stem = key.removesuffix("_per_state")
-        if stem != key and f"{stem}_steps" in overrides and key not in overrides:
-            merged[key] = 0.0
-    return merged
+
+def lengthening(preset_hyperparameters: dict[str, Any], overrides: dict[str, Any]) -> list[str]:
+    """The preset's `X_per_state` keys whose `X_steps` the user sets alone: a length the user sets is that
+    length, though the preset's X_per_state would lengthen it to max(X_steps, X_per_state x states)
+    (epsilon's decay, say). Otherwise `epsilon_decay_steps=0` would not keep epsilon constant, as the
+    contract says."""
+    return [
+        key
+        for key in preset_hyperparameters
+        if key.endswith("_per_state")
+        and f"{key.removesuffix('_per_state')}_steps" in overrides
+        and key not in overrides
+    ]
 
 
 def make_agent(name: str, env: gym.Env | str, *, seed: int | None = None, **overrides: Any) -> Agent:

@@ -13,7 +13,7 @@ import os
 import shutil
 import uuid
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -116,7 +116,7 @@ def check_replaceable(path: Path) -> None:
     if not entries:
         return
     own = _save_files(path)
-    known = own if own is not None else {e.name for e in entries if e.is_file() and e.suffix in SAVE_FILES}
+    known = own if own is not None else _save_like(entries)
     strangers = [e.name for e in entries if e.name not in known and e.name not in FOLDER_METADATA]
     if own is None or strangers:
         what = f"holds {strangers[0]!r}, which" if strangers else "holds no save (config.json), and its files"
@@ -142,9 +142,13 @@ def _save_files(path: Path) -> set[str] | None:
         return None
     if not isinstance(config, dict) or not {"class", "format"} <= config.keys():
         return None
-    if isinstance(config.get("files"), list):
-        return {str(name) for name in config["files"]}
-    return {e.name for e in path.iterdir() if e.is_file() and e.suffix in SAVE_FILES}
+    files = config.get("files")
+    return {str(name) for name in files} if isinstance(files, list) else _save_like(path.iterdir())
+
+
+def _save_like(entries: Iterable[Path]) -> set[str]:
+    """The names among `entries` of files a save writes: .json, .npz and .keras."""
+    return {e.name for e in entries if e.is_file() and e.suffix in SAVE_FILES}
 
 
 def _old_sibling(path: Path) -> Path:

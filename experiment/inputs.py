@@ -16,7 +16,7 @@ import gymnasium as gym
 
 import envs  # noqa: F401 - registers RobotMaze-v0
 from agents import config as cfg
-from agents.registry import preset
+from agents.registry import lengthening, preset
 from experiment.quiet import quiet_agent_class
 
 BAD_INPUT = (ValueError, TypeError, OSError, gym.error.Error, FloatingPointError)
@@ -140,13 +140,11 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def map_files(sets: list[str], grid: list[str]) -> dict[str, list[str]]:
-    """Every map file of a sweep's plan (`--map`, `--set desc_file=`, `--grid desc_file=`), with its rows."""
+def map_files(sets: list[str], grid_paths: list[str]) -> dict[str, list[str]]:
+    """Every map file of a sweep's plan (`--map` and `--set desc_file=` in `sets`, the values of `--grid
+    desc_file=` in `grid_paths`), with its rows."""
     paths = [v.strip() for k, _, v in (item.partition("=") for item in sets) if k.strip() == "desc_file"]
-    for key, _, values in (item.partition("=") for item in grid):
-        if key.strip() == "desc_file":
-            paths += [p.strip() for p in values.split(",") if p.strip()]
-    return {path: read_map(path) for path in paths}
+    return {path: read_map(path) for path in [*paths, *grid_paths]}
 
 
 def check_map_files(recorded: dict[str, list[str]]) -> None:
@@ -167,10 +165,7 @@ def refuse_changed_meaning(agent: str, env: str, hyperparameters: dict[str, Any]
     """A sweep planned before 2026-12-25 whose values mean something else since: its redone runs would not
     train as its finished ones did, so its resume is refused (a new sweep, or the older version, ends it)."""
     given = preset(agent, env)["hyperparameters"]
-    changed = [f"{key.removesuffix('_per_state')}_steps" for key in given if key.endswith("_per_state")]
-    changed = [
-        key for key in changed if key in hyperparameters and f"{key[:-6]}_per_state" not in hyperparameters
-    ]
+    changed = [f"{key.removesuffix('_per_state')}_steps" for key in lengthening(given, hyperparameters)]
     values = {**given, **hyperparameters}
     if (
         agent == "tabular-actor-critic"

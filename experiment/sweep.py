@@ -182,7 +182,9 @@ def run_sweep(
     both = sorted(keys[0] & keys[1])  # the grid's values would win without a word (old plans resume so)
     if both:
         raise ValueError(f"--set {both[0]} and --grid {both[0]}: give one of them")
-    plan["map_files"] = map_files(plan["sets"], plan["grid"])
+    plan["map_files"] = map_files(
+        plan["sets"], [p["desc_file"] for p in parse_grid(grid) if "desc_file" in p]
+    )
     plan["version"] = PLAN_VERSION
     plan_runs(plan)
     out = Path(out) if out is not None else default_out(env, agent, "sweep")

@@ -40,8 +40,7 @@ def output_interval(model: keras.Model) -> tuple[np.ndarray, np.ndarray] | None:
     tensor = model.outputs[0]
     scale, offset = np.float64(1.0), np.float64(0.0)  # output = scale * inner + offset
     while True:
-        history = getattr(tensor, "_keras_history", None)
-        layer = getattr(history, "operation", None)
+        layer = model_files.producer(tensor)
         if layer is None or len(getattr(layer, "_inbound_nodes", ())) != 1:
             return None  # called twice: its .input is the first call's, not necessarily this one's
         if getattr(getattr(layer, "dtype_policy", None), "compute_dtype", None) != "float32":

@@ -144,6 +144,11 @@ def check_loadable(model: keras.Model, context: str, classes: bool = True) -> No
                 ) from None
 
 
+def producer(tensor: Any) -> Any:
+    """The layer (or nested model) whose call made the Keras tensor `tensor`; None for an input."""
+    return getattr(getattr(tensor, "_keras_history", None), "operation", None)
+
+
 def inputs_of(model: keras.Model) -> Any:
     """What a model made from `model`'s inputs is built on: its one input alone, since a list of one makes
     Keras warn at every call that the structure of the inputs does not match."""

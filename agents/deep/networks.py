@@ -186,9 +186,9 @@ def check_model(
             f"the {what} takes inputs of shape {tuple(inputs[0].shape)}; a Discrete observation comes as its "
             "index, a batch of shape (batch,): start it with keras.Input(shape=(), dtype='int64')"
         )
-    last = getattr(getattr(outputs[0], "_keras_history", None), "operation", None)
+    last = model_files.producer(outputs[0])
     while isinstance(last, keras.Model):  # a nested model's own last layer
-        last = getattr(getattr(last.outputs[0], "_keras_history", None), "operation", None)
+        last = model_files.producer(last.outputs[0])
     if logits and (
         isinstance(last, keras.layers.Softmax)
         or getattr(last, "activation", None) is keras.activations.softmax
