@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+import random
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, ClassVar
@@ -18,7 +21,8 @@ import gymnasium as gym
 import numpy as np
 
 from agents import config as cfg
-from agents import saving, space_json
+from agents import env_checks, saving, space_json
+from agents.env_checks import check_count
 
 try:
     __version__ = version("keras-actor-critic")
@@ -51,20 +55,16 @@ def _elapsed(env: gym.Env) -> int | None:
     return env.get_wrapper_attr("_elapsed_steps") if env.has_wrapper_attr("_elapsed_steps") else None
 
 
-def check_count(name: str, value: Any) -> int:
-    """A positive whole number; a float with no fraction (`learn(1e5)`, as SB3 users write) counts as one."""
-    whole = isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer()
-    if isinstance(value, bool) or not (isinstance(value, (int, np.integer)) or whole) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def check_space(owner: str, what: str, space: gym.Space, *kinds: type[gym.Space]) -> None:
-    """Refuse a space an agent cannot handle, naming it: "DQN needs a Discrete action space, got ..."."""
-    scalar = isinstance(space, gym.spaces.Box) and space.shape == ()  # no feature axis for a layer to take
-    if not isinstance(space, kinds) or scalar:
-        names = "Box (shape (n,) or more)" if scalar else " or ".join(kind.__name__ for kind in kinds)
-        raise ValueError(f"{owner} needs a {names} {what} space, got {space}")
+@contextmanager
+def users_global_streams() -> Iterator[None]:
+    """Python's `random` and numpy's global stream as they were before the block: Keras' seeding resets both
+    and its model loading draws from `random`, which threw off a user's random search seeded once."""
+    outside = random.getstate(), np.random.get_state()
+    try:
+        yield
+    finally:
+        random.setstate(outside[0])
+        np.random.set_state(outside[1])
 
 
 def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
@@ -105,6 +105,7 @@ class Agent:
         self.observation_space = self.env.observation_space
         self.action_space = self.env.action_space
         self.check_spaces(self.observation_space, self.action_space)
+        self._check_obs = env_checks.observation_check(self.observation_space)
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
             raise TypeError(f"seed must be an integer or None, got {seed!r}")
         if seed is not None and not 0 <= seed < self.max_seed:  # numpy would not name it
@@ -118,7 +119,8 @@ class Agent:
         """Every random draw of training (exploration, env reset seeds) comes from here."""
         self.predict_rng = np.random.default_rng(seeds[1])
         """`predict(deterministic=False)` draws from its own stream so evaluating never shifts training."""
-        self._setup()
+        with users_global_streams():
+            self._setup()
 
     # ---- what subclasses provide ------------------------------------------------------------------
     @classmethod
@@ -154,16 +156,15 @@ class Agent:
         as it would have from a save taken between episodes."""
         self._episode_return, self._episode_length = 0.0, 0
         obs, _ = self.env.reset(seed=self._reset_seed())
+        self._check_obs(obs, self.num_timesteps)
         return obs
 
     def _step_env(self, action: Any) -> tuple[Any, float, bool, bool]:
-        """One env step, counted; a non-finite reward is refused before any learning sees it."""
+        """One env step, counted; an observation outside the space or a reward that is not a finite number
+        is refused before any learning sees it (agents/env_checks.py)."""
         obs, reward, terminated, truncated, _ = self.env.step(action)
-        reward = float(reward)
-        if not math.isfinite(reward):
-            raise FloatingPointError(
-                f"the env returned a non-finite reward {reward} at step {self.num_timesteps}"
-            )
+        reward = env_checks.reward_number(reward, self.num_timesteps)
+        self._check_obs(obs, self.num_timesteps)
         self.num_timesteps += 1
         self._episode_return += reward
         self._episode_length += 1
@@ -232,6 +233,7 @@ class Agent:
             "hyperparameters": self.hyperparameters,
             "seed": self.seed,
             "env_id": env_id(self.env),
+            "env_wrappers": [w.name for w in getattr(self.env.spec, "additional_wrappers", ())],
             **_json_kwargs(self.env),
             "observation_space": space_json.space_to_json(self.observation_space),
             "action_space": space_json.space_to_json(self.action_space),
@@ -264,11 +266,19 @@ class Agent:
             if config.get("env_id") is None:
                 raise ValueError(f"the save at {folder} names no env id: pass env=")
             env = make_env(config["env_id"], **saving.saved_env_kwargs(folder, config))
+            if config.get("env_wrappers"):  # a user's wrappers: their classes and state are not in the save
+                warnings.warn(
+                    f"the save at {folder} was trained inside wrappers {config['env_wrappers']} that a load "
+                    f"without env= does not rebuild: {config['env_id']} is used bare; pass env= to train or "
+                    "evaluate on the same env",
+                    stacklevel=2,
+                )
         env = make_env(env)
         space_json.check_space_fits("observation", config["observation_space"], env.observation_space)
         space_json.check_space_fits("action", config["action_space"], env.action_space)
         episodes = saving.load_npz(folder / "episodes.npz", ("returns", "lengths"))
-        state = cls._read_state(folder)
+        with users_global_streams():  # keras.saving.load_model draws from Python's `random`
+            state = cls._read_state(folder)
         hyperparameters = cfg.from_save(
             config["hyperparameters"], cls.retired_hyperparameters, cls.added_hyperparameters, folder
         )
@@ -278,7 +288,8 @@ class Agent:
         agent.episode_lengths = [int(x) for x in episodes["lengths"]]
         saving.set_rng_state(agent.rng, config["rng"])
         saving.set_rng_state(agent.predict_rng, config["predict_rng"])
-        agent._set_state(state)
+        with users_global_streams():
+            agent._set_state(state)
         return agent
 
 
@@ -294,38 +305,8 @@ def read_config(folder: Path) -> dict[str, Any]:
             f"{folder} was saved in format {config['format']} by keras-actor-critic "
             f"{config.get('version', '?')}; this version ({__version__}) reads format {saving.SAVE_FORMAT}"
         )
-    _check_config_fields(folder, config)
+    saving.check_config_fields(folder, config)
     return config
-
-
-def _check_config_fields(folder: Path, config: dict[str, Any]) -> None:
-    """Every field `load` uses has its type, so a damaged config.json fails here, naming the field."""
-
-    def bad(name: str, wanted: str) -> ValueError:
-        return ValueError(f"{folder}/config.json: {name} is not {wanted}, got {config.get(name)!r}")
-
-    steps = config["num_timesteps"]
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
-        raise bad("num_timesteps", "a non-negative integer")
-    seed = config.get("seed")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-        raise bad("seed", "a non-negative integer or null")
-    if not isinstance(config["hyperparameters"], dict):
-        raise bad("hyperparameters", "an object")
-    if not isinstance(config.get("env_kwargs", {}), dict):
-        raise bad("env_kwargs", "an object")
-    if not isinstance(config.get("env_kwargs_unsaved", []), list):
-        raise bad("env_kwargs_unsaved", "a list")
-    if not isinstance(config.get("env_id"), (str, type(None))):
-        raise bad("env_id", "a string or null")
-    for name in ("observation_space", "action_space"):
-        if not space_json.space_json_ok(config[name]):
-            raise bad(name, "a saved Box or Discrete space")
-    for name in ("rng", "predict_rng"):
-        try:
-            np.random.default_rng().bit_generator.state = config.get(name)
-        except (TypeError, ValueError, KeyError):
-            raise bad(name, "the state of a numpy PCG64 generator") from None
 
 
 def _json_kwargs(env: gym.Env) -> dict[str, Any]:

@@ -7,7 +7,8 @@ from typing import TYPE_CHECKING
 import gymnasium as gym
 import numpy as np
 
-from agents.base import check_count, make_env
+from agents.base import make_env
+from agents.env_checks import check_count
 
 if TYPE_CHECKING:
     from agents.base import Agent

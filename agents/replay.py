@@ -28,6 +28,8 @@ class ReplayBuffer:
 
     Arrays are allocated once, so adding a transition is a few element writes and sampling is one
     fancy-indexing gather per array. `terminated` is stored as 0/1 float32, ready for the target formula.
+    Observations are gathered as `obs_dtype`, and kept as `stored_obs_dtype` if given: uint8 images take a
+    quarter of float32's memory (84 x 84 x 3 a transition: 42 KB, not 169 KB), as in SB3.
     """
 
     def __init__(
@@ -37,11 +39,13 @@ class ReplayBuffer:
         obs_dtype: np.dtype,
         action_shape: tuple[int, ...] = (),
         action_dtype: np.dtype = np.int32,
+        stored_obs_dtype: np.dtype | None = None,
     ) -> None:
         if capacity <= 0:
             raise ValueError(f"capacity must be positive, got {capacity}")
         self.capacity = int(capacity)
-        self.obs = np.zeros((self.capacity, *obs_shape), obs_dtype)
+        self.obs_dtype = np.dtype(obs_dtype)
+        self.obs = np.zeros((self.capacity, *obs_shape), stored_obs_dtype or obs_dtype)
         self.next_obs = np.zeros_like(self.obs)
         self.actions = np.zeros((self.capacity, *action_shape), action_dtype)
         self.rewards = np.zeros(self.capacity, np.float32)
@@ -73,7 +77,12 @@ class ReplayBuffer:
         return rng.integers(0, self.size, size=shape)
 
     def gather(self, indices: np.ndarray) -> Batch:
-        return Batch(*(getattr(self, name)[indices] for name in FIELDS))
+        batch = Batch(*(getattr(self, name)[indices] for name in FIELDS))
+        if self.obs.dtype == self.obs_dtype:
+            return batch
+        return batch._replace(
+            obs=batch.obs.astype(self.obs_dtype), next_obs=batch.next_obs.astype(self.obs_dtype)
+        )
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         return self.gather(self.sample_indices((batch_size,), rng))
@@ -98,7 +107,8 @@ class ReplayBuffer:
             )
         for name in FIELDS:
             mine, value = getattr(self, name), arrays[name]
-            if value.shape != (size, *mine.shape[1:]) or value.dtype.kind != mine.dtype.kind:
+            older = name in ("obs", "next_obs") and mine.dtype.kind in "ui" and value.dtype.kind == "f"
+            if value.shape != (size, *mine.shape[1:]) or (value.dtype.kind != mine.dtype.kind and not older):
                 raise ValueError(
                     f"replay buffer {name} has shape {value.shape} ({value.dtype}), "
                     f"expected {(size, *mine.shape[1:])} ({mine.dtype})"

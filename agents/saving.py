@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from agents import space_json
+
 SAVE_FORMAT = 2
 """Bumped whenever a save's layout changes in a way older code cannot read."""
 READABLE_FORMATS = (1, 2)
@@ -281,3 +283,35 @@ def set_rng_state(rng: np.random.Generator, state: dict[str, Any]) -> None:
     if state.get("bit_generator") != type(rng.bit_generator).__name__:
         raise ValueError(f"saved random state is for {state.get('bit_generator')!r}")
     rng.bit_generator.state = state
+
+
+def check_config_fields(folder: Path, config: dict[str, Any]) -> None:
+    """Every field `load` uses has its type, so a damaged config.json fails here, naming the field."""
+
+    def bad(name: str, wanted: str) -> ValueError:
+        return ValueError(f"{folder}/config.json: {name} is not {wanted}, got {config.get(name)!r}")
+
+    steps = config["num_timesteps"]
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise bad("num_timesteps", "a non-negative integer")
+    seed = config.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise bad("seed", "a non-negative integer or null")
+    if not isinstance(config["hyperparameters"], dict):
+        raise bad("hyperparameters", "an object")
+    if not isinstance(config.get("env_kwargs", {}), dict):
+        raise bad("env_kwargs", "an object")
+    if not isinstance(config.get("env_kwargs_unsaved", []), list):
+        raise bad("env_kwargs_unsaved", "a list")
+    if not isinstance(config.get("env_id"), (str, type(None))):
+        raise bad("env_id", "a string or null")
+    if not isinstance(config.get("env_wrappers", []), list):
+        raise bad("env_wrappers", "a list")
+    for name in ("observation_space", "action_space"):
+        if not space_json.space_json_ok(config[name]):
+            raise bad(name, "a saved Box or Discrete space")
+    for name in ("rng", "predict_rng"):
+        try:
+            np.random.default_rng().bit_generator.state = config.get(name)
+        except (TypeError, ValueError, KeyError):
+            raise bad(name, "the state of a numpy PCG64 generator") from None

@@ -280,25 +280,21 @@ def machine() -> dict[str, Any]:
             if line.startswith("model name"):
                 cpu = line.split(":", 1)[1].strip()
                 break
+    packages = ("tensorflow", "keras", "torch", "stable-baselines3", "gymnasium", "numpy")
     return {
         "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "nproc": os.cpu_count(),
         "cpu": cpu,
         "os": platform.platform(),
         "python": platform.python_version(),
-        **{
-            pkg: package_version(pkg)
-            for pkg in ("tensorflow", "keras", "torch", "stable-baselines3", "gymnasium", "numpy")
-        },
+        **{pkg: package_version(pkg) for pkg in packages},
         "load_average_at_start": os.getloadavg() if hasattr(os, "getloadavg") else None,
     }
 
 
 def spread(values: list[float]) -> tuple[float, float, float] | None:
     """(median, min, max), or None for no values."""
-    if not values:
-        return None
-    return statistics.median(values), min(values), max(values)
+    return (statistics.median(values), min(values), max(values)) if values else None
 
 
 def fmt_spread(values: list[float], digits: int = 0, scale: float = 1.0) -> str:
@@ -342,3 +338,11 @@ def refuse_to_overwrite(path: Path, key: str, hint: str) -> None:
 
 def log(message: str) -> None:
     print(f"[{datetime.now(timezone.utc):%H:%M:%S}] {message}", flush=True)
+
+
+def ratio_text(ratio: float, bound: float) -> str:
+    """'0.504x', not '0.50x', beside a bound of 0.5: the decimals that tell a ratio from its bound."""
+    digits = 2
+    while digits < 4 and ratio != bound and f"{ratio:.{digits}f}" == f"{bound:.{digits}f}":
+        digits += 1
+    return f"{ratio:.{digits}f}x"

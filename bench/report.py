@@ -48,9 +48,11 @@ def _protocol(values: list[float], seeds: list[int], solved: list[bool], digits:
             f"{f(rep['min'])}-{f(rep['max'])}"]  # fmt: skip
 
 
-def _judge(ratio: float, bound: float) -> str:
+def _judge(ratio: float, bound: float, failed: int = 0) -> str:
+    if failed:  # a failed run's steps and seconds are unknown: the medians above leave it out
+        return f"not judged: {failed} failed measurement(s) left out of the medians; re-run those seeds"
     if ratio > bound:
-        return f"NOT met (gap {ratio / bound:.2f}x the target)"
+        return f"NOT met (gap {common.ratio_text(ratio / bound, 1.0)} the target)"
     return "met, no margin: measure a second sample" if ratio > bound * (1 - MARGIN) else "met"
 
 
@@ -59,7 +61,7 @@ def comparison(key: str, runs: list[dict[str, Any]], every: int, episodes: int) 
 
     title, ours_name, theirs_name = COMPARISONS[key]
     lines = [f"## {title}\n"]
-    rows, medians = [], {}
+    rows, medians, failures = [], {}, 0
     for side, name in (("ours", ours_name), ("sb3", theirs_name)):
         ok, n = _ok(runs, side), len([r for r in runs if r.get("side") == side])
         if not ok:
@@ -70,14 +72,16 @@ def comparison(key: str, runs: list[dict[str, Any]], every: int, episodes: int) 
         steps, seconds = [_to_solve(r, "steps") for r in ok], [_to_solve(r, "seconds") for r in ok]
         medians[side] = {"steps": statistics.median(steps), "seconds": statistics.median(seconds)}
         failed = n - len(ok)
+        failures += failed
         rows.append([
             name, f"{sum(solved)}/{n}" + (f" ({failed} failed)" if failed else ""),
             *_protocol(steps, seeds, solved, 0), *_protocol(seconds, seeds, solved, 2),
         ])  # fmt: skip
     if len(medians) == 2:
         ratio = {k: medians["ours"][k] / medians["sb3"][k] for k in ("steps", "seconds")}
-        rows.append(["ratio ours/SB3 of the medians", "", f"{ratio['steps']:.2f}x", "", "",
-                     f"{ratio['seconds']:.2f}x", "", ""])  # fmt: skip
+        bounds = TARGETS[key]
+        shown = {k: common.ratio_text(ratio[k], bounds[k]) for k in ("steps", "seconds")}
+        rows.append(["ratio ours/SB3 of the medians", "", shown["steps"], "", "", shown["seconds"], "", ""])
     headers = ["", "solved", "steps to solve: median", "IQM [95% CI]", "min-max",
                "seconds to solve: median", "IQM [95% CI]", "min-max"]  # fmt: skip
     lines.append(common.md_table(headers, rows))
@@ -96,7 +100,8 @@ def comparison(key: str, runs: list[dict[str, Any]], every: int, episodes: int) 
             targets.append([f"median {what} to solve <= {bound}x SB3's", "not measured", "-"])
             continue
         r = medians["ours"][what] / medians["sb3"][what]
-        targets.append([f"median {what} to solve <= {bound}x SB3's", f"{r:.2f}x", _judge(r, bound)])
+        targets.append([f"median {what} to solve <= {bound}x SB3's", common.ratio_text(r, bound),
+                        _judge(r, bound, failures)])  # fmt: skip
     lines.append("\n" + common.md_table(["target", "measured", ""], targets) + "\n")
     return "\n".join(lines)
 

@@ -13,7 +13,8 @@ target is met: our mean >= the target, no seed failed to learn (a return below h
 policy's to rl-zoo3's score, or a failed measurement), and our median seconds <= the allowed share of SB3's.
 A killed, crashed or timed-out measurement stays in the table as failed. Raw results: bench/out/suite.json
 (with --quick: suite_quick.*), rewritten after every measurement; `--resume` keeps its finished
-measurements and runs the rest (and refuses rows, seeds or sides that would leave some of them out).
+and failed measurements and runs the rest (and refuses rows, seeds or sides that would leave some of them
+out); `--resume --retry-failed` runs the failed ones again, and the table says which were.
 `--sides ours` (or `sb3`) runs one side only, for rows whose other side costs hours; the table then says
 the other side was not measured, and no such row is met.
 """
@@ -103,7 +104,10 @@ def run(args: argparse.Namespace, raw_path: Path) -> dict[str, Any]:
     jobs = plan(rows, seeds, args.episodes, args.timeout, args.sides)
     wanted = {key(j["task"]) for j in jobs}
     previous = common.load_json(raw_path) if args.resume and raw_path.is_file() else None
-    finished = [r for r in (previous or {}).get("results", []) if "error" not in r and "skipped" not in r]
+    # A failed measurement is a result too: kept, unless --retry-failed runs it again (the new one says so).
+    measured = [r for r in (previous or {}).get("results", []) if "skipped" not in r]
+    retry = {key(r): r["error"] for r in measured if "error" in r} if args.retry_failed else {}
+    finished = [r for r in measured if key(r) not in retry]
     outside = sorted({f"{r['row']} {r['side']} {r['seed']}" for r in finished if key(r) not in wanted})
     if outside:  # the file is rewritten with this run's measurements only: they would be lost
         common.fail(f"--resume would drop finished measurements of {raw_path} ({', '.join(outside)}): "
@@ -135,6 +139,8 @@ def run(args: argparse.Namespace, raw_path: Path) -> dict[str, Any]:
     common.save_json(raw_path, results)
 
     def on_result(job: dict[str, Any], result: dict[str, Any]) -> str:
+        if key(job["task"]) in retry:
+            result = {**result, "earlier_failure": retry[key(job["task"])]}
         results["results"].append(result)
         common.save_json(raw_path, results)
         if "error" in result or "skipped" in result:
@@ -155,7 +161,9 @@ def side_cells(
     runs: list[dict[str, Any]], seeds: list[int], bar: float, unrun: str = "not run"
 ) -> tuple[list[str], dict[str, Any]]:
     """mean, IQM [CI], min-max, learned k/n, steps, seconds of one side of a row; and its summary."""
-    from experiment.stats import aggregate
+    import numpy as np
+
+    from experiment.stats import aggregate, bootstrap_ci
 
     ok = [r for r in runs if "error" not in r and "skipped" not in r]
     failed = [r for r in runs if "error" in r]
@@ -174,7 +182,9 @@ def side_cells(
         f"{statistics.median(r['num_timesteps'] for r in ok):,.0f}",
         f"{seconds:,.1f}",
     ]
-    summary = {"n_ok": len(ok), "failed": len(failed), "learned": learned, "seconds": seconds, **stats}
+    mean_low = bootstrap_ci([r["final_mean"] for r in ok], np.mean)[0]  # the target is on the mean
+    summary = {"n_ok": len(ok), "failed": len(failed), "learned": learned, "seconds": seconds, **stats,
+               "mean_ci95_low": mean_low}  # fmt: skip
     return cells, summary
 
 
@@ -199,11 +209,13 @@ def verdict(row: Row, ours: dict[str, Any], theirs: dict[str, Any], n: int) -> s
     if ratio is None:
         misses.append("no SB3 seconds to compare")
     elif ratio > row.seconds_share:
-        misses.append(f"seconds {ratio:.2f}x SB3's > {row.seconds_share}x")
+        misses.append(f"seconds {common.ratio_text(ratio, row.seconds_share)} SB3's > {row.seconds_share}x")
     if misses:
         return "NOT met: " + "; ".join(misses)
-    thin = ours["ci95_low"] < target or ratio > 0.95 * row.seconds_share
-    return f"met ({ratio:.2f}x SB3's seconds)" + (", no margin: measure a second sample" if thin else "")
+    thin = ours["mean_ci95_low"] < target or ratio > 0.95 * row.seconds_share  # docs/evaluation.md
+    return f"met ({common.ratio_text(ratio, row.seconds_share)} SB3's seconds)" + (
+        ", no margin: measure a second sample" if thin else ""
+    )
 
 
 def markdown(results: dict[str, Any]) -> str:
@@ -275,9 +287,10 @@ def _row(spec: dict[str, Any]) -> Row:
 
 
 def _per_seed(r: dict[str, Any]) -> str:
+    again = f", run again after a failure: {r['earlier_failure']}" if "earlier_failure" in r else ""
     if "error" in r or "skipped" in r:
-        return f"{r['seed']}: failed ({r.get('error') or r['skipped']})"
-    return f"{r['seed']}: {r['final_mean']:,.1f} ({r['num_timesteps']:,}, {r['train_seconds']:,.0f} s)"
+        return f"{r['seed']}: failed ({r.get('error') or r['skipped']}{again})"
+    return f"{r['seed']}: {r['final_mean']:,.1f} ({r['num_timesteps']:,}, {r['train_seconds']:,.0f} s{again})"
 
 
 def main() -> None:
@@ -286,7 +299,10 @@ def main() -> None:
     parser.add_argument("--seeds", default="1000-1002", help="report seeds (>= 1000), e.g. 1000-1004")
     parser.add_argument("--parallel", type=int, default=1, choices=(1, 2), help="measurements at once")
     parser.add_argument("--sides", default="ours,sb3", help="ours,sb3 (default), or one of them alone")
-    parser.add_argument("--resume", action="store_true", help="keep the finished measurements of --raw")
+    parser.add_argument("--resume", action="store_true", help="keep the measurements of --raw, run the rest")
+    parser.add_argument(
+        "--retry-failed", action="store_true", help="with --resume: run its failed ones again"
+    )
     parser.add_argument("--out", type=Path, help="the markdown table (default bench/suite.md)")
     parser.add_argument("--raw", type=Path, help="raw JSON (default bench/out/suite.json)")
     parser.add_argument("--episodes", type=int, default=EPISODES, help="evaluation episodes per seed")
@@ -306,6 +322,8 @@ def main() -> None:
     if not asked <= set(SIDES):
         parser.error(f"--sides: give ours, sb3 or ours,sb3, not {args.sides!r}")
     args.sides = tuple(side for side in SIDES if side in asked)
+    if args.retry_failed and not args.resume:
+        parser.error("--retry-failed goes with --resume")
     args.seeds = common.require_seeds(common.parse_seeds(args.seeds), "report")
     if args.quick:
         args.seeds, args.steps, args.episodes = args.seeds[:1], args.steps or 2000, min(args.episodes, 3)

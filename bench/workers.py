@@ -35,18 +35,20 @@ class Evaluations:
     def __init__(self, clock: common.Stopwatch, env: str, episodes: int, eval_seed: int) -> None:
         import gymnasium as gym
 
+        import envs  # noqa: F401  (registers RobotMaze-v0, which the presets can be tuned on)
+        from agents import evaluate  # imported here, before the clock starts, for both sides
+
+        self.evaluate = evaluate
         self.clock, self.env, self.episodes, self.eval_seed = clock, gym.make(env), episodes, eval_seed
         self.curve: list[tuple[float, int, float]] = []  # (training seconds, env steps, mean return)
         self.returns: list[float] = []
         self.seconds = 0.0
 
     def __call__(self, policy: Any, steps: int) -> float:
-        from agents import evaluate
-
         running = self.clock.running
         self.clock.stop()
         started = time.perf_counter()
-        self.returns = [float(r) for r in evaluate(policy, self.env, self.episodes, seed=self.eval_seed)]
+        self.returns = [float(r) for r in self.evaluate(policy, self.env, self.episodes, seed=self.eval_seed)]
         self.seconds += time.perf_counter() - started
         mean = statistics.fmean(self.returns)
         self.curve.append((self.clock.total, int(steps), mean))

@@ -25,7 +25,7 @@ from typing import Any
 
 from agents.registry import AGENTS
 from experiment import sweep
-from experiment.inputs import BAD_INPUT, UsageError, parse_seeds, refuse, split_sets, typed
+from experiment.inputs import BAD_INPUT, UsageError, integer, parse_seeds, refuse, split_sets, typed
 from experiment.playback import evaluate_save
 from experiment.runs import RunSpec, resume_run, start_run
 
@@ -51,15 +51,25 @@ def build_parser() -> argparse.ArgumentParser:
     add = p.add_argument
     add("--agent", help=f"one of {', '.join(AGENTS)} (default actor-critic)")
     add("--env", help="any registered gymnasium id, RobotMaze-v0 included (default CartPole-v1)")
-    add("--timesteps", type=int, metavar="N", help="env steps to train (default: the preset's)")
+    add("--timesteps", type=integer, metavar="N", help="env steps to train (default: the preset's)")
     add("--seed", type=int, help="random seed (default 0)")
     add("--out", metavar="DIR", help="run folder (default runs/<env>__<agent>__<seed>__<time>)")
     add("--set", action="append", default=[], metavar="KEY=VALUE",
         help="a hyperparameter; desc_file=PATH a maze map; env.KEY=VALUE an env argument")  # fmt: skip
     add("--map", metavar="PATH", help="RobotMaze map file, one row per line (same as --set desc_file=PATH)")
-    add("--eval-every", type=int, metavar="N", help="evaluate every N steps (default: budget/10; 0: never)")
+    add(
+        "--eval-every",
+        type=integer,
+        metavar="N",
+        help="evaluate every N steps (default: budget/10; 0: never)",
+    )
     add("--eval-episodes", type=int, metavar="K", help="episodes of each periodic evaluation (default 10)")
-    add("--checkpoint-every", type=int, metavar="N", help="checkpoint every N steps (default: --eval-every)")
+    add(
+        "--checkpoint-every",
+        type=integer,
+        metavar="N",
+        help="checkpoint every N steps (default: --eval-every)",
+    )
     add("--stop-when-solved", action=argparse.BooleanOptionalAction,
         help="stop at the first evaluation that reaches the env's reward threshold")  # fmt: skip
     add("--episodes", type=int, metavar="K", help="episodes of the final evaluation (default 20)")
@@ -70,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--grid", action="append", default=[], metavar="KEY=V1,V2", help="with --seeds: a hyperparameter grid"
     )
     add("--backend", choices=("local", "ray"), help="where many runs go (default local)")
-    add("--workers", type=int, metavar="N", help="local backend: parallel runs (default: the cores)")
+    add("--workers", type=int, metavar="N", help="parallel runs, on either backend (default: the cores)")
     add(
         "--retries",
         type=int,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -100,6 +101,18 @@ def read_map(path: str | os.PathLike) -> list[str]:
     if not Path(path).is_file():
         raise FileNotFoundError(f"no map file at {path}")
     return [row for row in (line.rstrip() for line in Path(path).read_text().splitlines()) if row]
+
+
+def integer(text: str) -> int:
+    """A count flag's value: 50000, 50_000 or 5e4 (as SB3 users write budgets, and `learn(5e4)` takes), not
+    2.5. Named for argparse's message: "invalid integer value: '2.5'"."""
+    try:
+        return int(text)
+    except ValueError:
+        number = float(text)  # a ValueError here is argparse's too
+        if not (math.isfinite(number) and number.is_integer()):
+            raise ValueError(text) from None
+        return int(number)
 
 
 def positive_count(flag: str, value: Any) -> int:

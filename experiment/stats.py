@@ -14,10 +14,14 @@ import numpy as np
 
 
 def iqm(values: Sequence[float]) -> float:
-    """Interquartile mean: the mean once int(n/4) values are dropped from each end (trim_mean(x, 0.25))."""
+    """Interquartile mean: the mean once int(n/4) values are dropped from each end (trim_mean(x, 0.25)).
+
+    A NaN gives NaN, as in scipy: sorted last, it would otherwise be trimmed away unseen."""
     x = np.sort(np.asarray(values, dtype=np.float64))
     if len(x) == 0:
         raise ValueError("iqm of no values")
+    if np.isnan(x).any():
+        return float("nan")
     k = int(0.25 * len(x))
     return float(x[k : len(x) - k].mean())
 
@@ -29,8 +33,10 @@ def bootstrap_ci(
     seed: int = 0,
     confidence: float = 0.95,
 ) -> tuple[float, float]:
-    """Percentile bootstrap interval of `statistic` over runs; seeded, so a summary is repeatable."""
-    x = np.asarray(values, dtype=np.float64)
+    """Percentile bootstrap interval of `statistic` over runs; seeded, so a summary is repeatable.
+
+    The values are sorted first, so the interval depends on the runs, not on the order they finished in."""
+    x = np.sort(np.asarray(values, dtype=np.float64))
     if len(x) == 0:
         raise ValueError("bootstrap_ci of no values")
     if len(x) == 1:

@@ -3,8 +3,8 @@
     with Session(folder, agent, total_timesteps=50_000, progress=True) as session:
         solved = learn_with_checks(agent, 50_000, session, Checks(eval_env=env, eval_every=5_000))
 
-Everything lands in the session's folder: metrics.csv, tensorboard/, best/ (the best evaluation's save) and
-checkpoint/ (the latest periodic save).
+Everything lands in the session's folder: metrics.csv, tensorboard/, best/ (the best evaluation's save) and,
+with `Checks(checkpoint_every=N)`, checkpoint/ (the latest periodic save).
 """
 
 from __future__ import annotations

@@ -247,3 +247,22 @@ def test_learn_in_pieces_equals_learn_at_once_above_a_wrapper_that_steps_twice()
     for _ in range(100):
         pieces.learn(7)
     assert whole.episode_returns == pieces.episode_returns and whole.episode_lengths == pieces.episode_lengths
+
+
+def test_building_and_loading_a_deep_agent_leaves_the_users_global_streams_alone(tmp_path) -> None:
+    """Keras' set_random_seed reseeds Python's `random` and numpy's global stream: a random search seeding
+    `random` once drew the same learning rate for every trial after the first agent was built."""
+    import random
+
+    def draws() -> list[float]:
+        return [random.random(), float(np.random.rand())]
+
+    random.seed(123)
+    np.random.seed(5)
+    expected = draws() + draws()
+    random.seed(123)
+    np.random.seed(5)
+    got = draws()
+    agents.DQN("CartPole-v1", seed=0, learning_starts=10).learn(20).save(tmp_path / "dqn")
+    agents.load_agent(tmp_path / "dqn")
+    assert got + draws() == expected

@@ -11,6 +11,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -118,3 +119,80 @@ def test_the_speed_benchmark_hands_set_values_to_our_agent():
 def test_a_malformed_set_value_exits_2_with_one_line():
     assert "--set" in refusal("bench/offpolicy_speed.py", "--set", "batch_size")
     assert "dtype_policy" in refusal("bench/offpolicy_speed.py", "--set", "dtype_policy=float32")
+
+
+def bench_eval(code: str) -> Any:
+    """The value of `code`, run with bench/ on the path as its scripts run (bench's `common` is no module of
+    ours, so it never enters the test process)."""
+    program = f"import json; print(json.dumps({code}))"
+    done = subprocess.run([sys.executable, "-c", program], cwd=REPO / "bench", capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+def run_record(seed: int, side: str, steps: int, seconds: float) -> dict[str, Any]:
+    return {"seed": seed, "side": side, "solved": True, "solve_steps": steps, "solve_seconds": seconds,
+            "num_timesteps": steps, "train_seconds": seconds}  # fmt: skip
+
+
+def test_a_comparison_with_a_failed_run_is_not_judged():
+    """A failed run's steps are unknown: left out of the medians, ours would look 0.88x SB3's and 'met'
+    (2,500-15,000 steps against 10,000), where the run counted at its cap would make it 1.25x."""
+    steps = {1000: 2500, 1001: 5000, 1002: 12500, 1003: 15000}
+    runs = [run_record(s, "ours", n, n / 5000) for s, n in steps.items()]
+    runs += [{"seed": 1004, "side": "ours", "error": "timed out after 600 s"}]
+    runs += [run_record(s, "sb3", 10_000, 2.0) for s in range(1000, 1005)]
+    text = bench_eval(f"__import__('report').comparison('ac', {runs!r}, 2500, 20)")
+    assert "4/5 (1 failed)" in text
+    assert "not judged: 1 failed measurement(s)" in text and "| met" not in text
+
+
+def test_a_ratio_is_printed_with_the_digits_that_tell_it_from_its_bound():
+    shown = bench_eval(
+        "[__import__('common').ratio_text(r, b) for r, b in ((0.504, 0.5), (0.5, 0.5), (0.47, 0.5))]"
+    )
+    assert shown == ["0.504x", "0.50x", "0.47x"]
+
+
+def test_no_margin_is_judged_on_the_mean_the_target_is_on():
+    """Twelve seeds, one low: the IQM's interval clears 93.5 (93.92), the mean's does not (93.23)."""
+    finals = [94.1, 94.0, 94.0, 93.9, 94.1, 94.0, 93.9, 94.0, 94.1, 94.0, 93.9, 91.0]
+    code = (
+        "(lambda s: s.verdict(__import__('suite_rows').BY_ID['td3-mcc'], "
+        f"s.side_cells([{{'seed': i, 'final_mean': m, 'num_timesteps': 1, 'train_seconds': 1.0}} "
+        f"for i, m in enumerate({finals!r})], list(range(12)), 30.0)[1], "
+        "{'n_ok': 12, 'seconds': 10.0}, 12))(__import__('suite'))"
+    )
+    assert "no margin" in bench_eval(code)
+
+
+def test_a_resume_keeps_a_failed_measurement(tmp_path):
+    """A failure stays in the results (docs/evaluation.md); only --retry-failed runs it again."""
+    raw = tmp_path / "suite.json"
+    failed = {"row": "td3-mcc", "side": "ours", "seed": 1000, "budget": 1, "episodes": 1, "error": "crashed"}
+    raw.write_text(json.dumps({"machine": {"date": "2026-12-25 04:00 UTC"}, "results": [failed]}))
+    args = [
+        "bench/suite.py",
+        "--rows",
+        "td3-mcc",
+        "--seeds",
+        "1000",
+        "--sides",
+        "ours",
+        "--steps",
+        "1",
+        "--episodes",
+        "1",
+        "--timeout",
+        "60",
+        "--raw",
+        str(raw),
+        "--out",
+        str(tmp_path / "s.md"),
+    ]
+    done = run(*args, "--resume")
+    assert done.returncode == 0, done.stderr
+    assert [r for r in json.loads(raw.read_text())["results"] if r.get("seed") == 1000] == [failed]
+    assert "1000: failed (crashed)" in (tmp_path / "s.md").read_text()
+    assert run(*args, "--retry-failed").returncode == 2  # only with --resume

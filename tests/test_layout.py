@@ -7,6 +7,8 @@ hidden in a function-level import is found too.
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -96,6 +98,26 @@ def test_tabular_agents_never_import_tensorflow() -> None:
                 names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
                 names += [node.module] if isinstance(node, ast.ImportFrom) and node.module else []
                 assert not any(n.split(".")[0] in ("tensorflow", "keras") for n in names), name
+
+
+def test_tabular_work_loads_neither_tensorflow_nor_keras() -> None:
+    """The rule above at run time, where a module the tabular agents import (saving, config, replay...)
+    pulling TensorFlow in would show: every tabular agent trained, saved, loaded and evaluated in a fresh
+    process (train.py's side: tests/test_event_files.py)."""
+    code = (
+        "import sys, tempfile\n"
+        "from agents import evaluate, load_agent, make_agent\n"
+        "from agents.registry import AGENTS, is_tabular\n"
+        "for name in [n for n in AGENTS if is_tabular(n)]:\n"
+        "    agent = make_agent(name, 'RobotMaze-v0', seed=0).learn(500)\n"
+        "    with tempfile.TemporaryDirectory() as folder:\n"
+        "        agent.save(folder)\n"
+        "        evaluate(load_agent(folder), agent.env, 2)\n"
+        "print(sorted(m for m in ('tensorflow', 'keras') if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1] == "[]"
 
 
 def test_source_files_read_in_one_sitting() -> None:

@@ -155,3 +155,17 @@ def test_a_sweep_refuses_bad_values_before_any_run_and_leaves_no_out(tmp_path) -
     with pytest.raises(ValueError, match="--workers must be a positive integer"):
         run_sweep("q-learning", "RobotMaze-v0", seeds=[0], grid=[], out=out, workers=0, verbose=False)
     assert not out.exists()
+
+
+def test_bootstrap_interval_does_not_depend_on_the_order_of_the_runs() -> None:
+    """A parallel benchmark collects runs in the order they finish; the table prints them by seed. The
+    interval must be the one a reader recomputes from the printed per-seed values, in any order."""
+    values = [28_000.0, 41_000.0, 30_500.0, 35_000.0, 29_000.0, 52_000.0, 31_000.0, 33_500.0]
+    orders = [values, sorted(values), sorted(values, reverse=True), values[3:] + values[:3]]
+    assert len({bootstrap_ci(v) for v in orders}) == 1
+
+
+def test_iqm_of_values_with_a_nan_is_nan() -> None:
+    """Sorted last, a NaN would be trimmed away unseen (2.5 for [1, 2, 3, nan]); scipy's trim_mean: NaN."""
+    assert np.isnan(iqm([1.0, 2.0, 3.0, float("nan")]))
+    assert np.isnan(aggregate([1.0, 2.0, 3.0, float("nan")])["iqm"])

@@ -324,7 +324,7 @@ def bad_runs(
         ("spaces", "needs a Discrete observation space"),
         ("zero timesteps", "--timesteps must be a positive integer, got 0"),
         ("negative timesteps", "--timesteps must be a positive integer, got -5"),
-        ("argparse", "invalid int value: 'many'"),
+        ("argparse", "invalid integer value: 'many'"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(bad_runs: dict, case: str, says: str) -> None:

@@ -119,7 +119,7 @@ def test_models_that_cannot_work_are_refused_by_name():
     scalar = gym.wrappers.TransformObservation(
         gym.make("CartPole-v1"), lambda o: np.float32(o[0]), gym.spaces.Box(-5.0, 5.0, ())
     )
-    with pytest.raises(ValueError, match=r"needs a Box \(shape \(n,\) or more\) observation space"):
+    with pytest.raises(ValueError, match=r"needs a Box \(shape \(n,\) or more, n >= 1\) observation space"):
         DQN(scalar, seed=0)
 
 

@@ -20,8 +20,8 @@ import keras
 import numpy as np
 import tensorflow as tf
 
-from agents import saving
-from agents.base import Agent, check_space
+from agents import env_checks, saving
+from agents.base import Agent
 from agents.deep import graph_calls, model_files, networks
 from agents.deep.actor_critic_config import ActorCriticConfig
 from agents.deep.fast_forward import FastForward
@@ -50,8 +50,8 @@ class ActorCritic(Agent):
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
-        check_space(cls.__name__, "observation", observation_space, gym.spaces.Box, gym.spaces.Discrete)
-        check_space(cls.__name__, "action", action_space, gym.spaces.Discrete, gym.spaces.Box)
+        for what, space in (("observation", observation_space), ("action", action_space)):
+            env_checks.check_space(cls.__name__, what, space, gym.spaces.Box, gym.spaces.Discrete)
         if isinstance(action_space, gym.spaces.Box) and len(action_space.shape) != 1:
             raise ValueError(f"{cls.__name__} needs a one-dimensional Box action space, got {action_space}")
 

@@ -24,10 +24,11 @@ import numpy as np
 import tensorflow as tf
 
 from agents import config as cfg
-from agents.base import check_space, linear_schedule
+from agents.base import linear_schedule
 from agents.deep import bounds, networks
 from agents.deep.noise import make_noise
 from agents.deep.off_policy import OffPolicyAgent
+from agents.env_checks import check_space
 from agents.replay import Batch
 
 
@@ -95,8 +96,12 @@ class DDPG(OffPolicyAgent):
         check_space(cls.__name__, "observation", observation_space, gym.spaces.Box)
         if not isinstance(action_space, gym.spaces.Box) or len(action_space.shape) != 1:
             raise ValueError(f"{cls.__name__} needs a one-dimensional Box action space, got {action_space}")
-        if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
-            raise ValueError(f"{cls.__name__} needs finite action bounds, got {action_space}")
+        check_space(cls.__name__, "action", action_space, gym.spaces.Box)  # (0,): no actions
+        half_range = (np.asarray(action_space.high, np.float64) - action_space.low) / 2  # float32 holds it?
+        if not (np.isfinite(half_range).all() and (half_range < np.finfo(np.float32).max / 4).all()):
+            raise ValueError(
+                f"{cls.__name__} needs finite action bounds (a range float32 holds), got {action_space}"
+            )
 
     def _setup(self) -> None:
         space = self.action_space

@@ -19,9 +19,10 @@ import tensorflow as tf
 
 from agents import config as cfg
 from agents import saving
-from agents.base import check_space, linear_schedule
+from agents.base import linear_schedule
 from agents.deep import model_files, networks
 from agents.deep.off_policy import OffPolicyAgent
+from agents.env_checks import check_space
 from agents.replay import Batch
 
 

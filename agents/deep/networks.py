@@ -24,7 +24,8 @@ from agents.deep import model_files
 
 
 def seed_everything(seed: int | None) -> None:
-    """Seed Keras' initialisers, Python's and TensorFlow's generators: one seed, the same networks."""
+    """Seed Keras' initialisers, Python's and TensorFlow's generators: one seed, the same networks. (Python's
+    and numpy's global streams are the user's again once the agent is built: agents.base.Agent.__init__.)"""
     if seed is not None:
         keras.utils.set_random_seed(seed)
 
@@ -254,8 +255,8 @@ def apply_gradients(optimizer: keras.optimizers.Optimizer, grads: list[Any], var
     Same arithmetic (Keras' Adam is TF's: lr sqrt(1 - b2^t) / (1 - b1^t) m / (sqrt(v) + eps)), on the
     optimiser's own slots and step count, so saves, loads and resumes see no difference. Why: Keras 3's Adam
     adds ~25 graph ops a variable; ActorCritic's first update on CartPole (tracing it) took 0.99 s with them
-    and 0.60 s without (`bench/vs_sb3.py --only startup --baseline`, both trees in one run: the start-up
-    table of bench/results.md). Other optimisers go through Keras unchanged.
+    and 0.60 s without (`bench/vs_sb3.py --only startup --baseline /tmp/old`, both trees in one run: the
+    start-up table of bench/results.md at commit dee2166). Other optimisers go through Keras unchanged.
     """
     torch_epsilon = getattr(optimizer, "epsilon_inside_correction", False)
     if not _fusable_adam(optimizer):

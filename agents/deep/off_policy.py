@@ -49,9 +49,10 @@ class OffPolicyAgent(Agent):
             action_shape, action_dtype = (), np.int32
         else:
             action_shape, action_dtype = tuple(self.action_space.shape), np.float32
+        stored = space.dtype if isinstance(space, gym.spaces.Box) and space.dtype.kind in "ui" else None
         self.replay_buffer = ReplayBuffer(
-            c.buffer_size, self._obs_shape, self._obs_dtype, action_shape, action_dtype
-        )
+            c.buffer_size, self._obs_shape, self._obs_dtype, action_shape, action_dtype, stored
+        )  # an integer Box (images) is kept as it came: older saves held it as float32, and load as well
         online = {name: getattr(self, builder)() for name, builder in self.networks.items()}
         self._install(online, targets=None, optimizer_arrays=None)
         self._obs: np.ndarray | None = None

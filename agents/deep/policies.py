@@ -1,7 +1,7 @@
 """The actor's policy heads: softmax over logits, and a Gaussian with a learned log std.
 
 Log-probabilities and entropies run inside the update's graph; sampling runs in numpy on the output of
-the actor's numpy twin (agents.numpy_forward), with the agent's own generator.
+the actor's numpy twin (agents/deep/fast_forward.py), with the agent's own generator.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents import saving
-from agents.base import check_space
+from agents.env_checks import check_space
 
 
 class Tables:

@@ -1,0 +1,72 @@
+"""What an agent checks of its env and its arguments, each refusal naming the value and where it came from.
+
+A space is checked once, at construction; what the env returns (observations, rewards) at every step of the
+agents that step their own env (tabular, DQN, DDPG, TD3), before any learning sees it. ActorCritic's vector
+envs check their own observations against the space, and its rollout checks the numbers once it is full.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+
+def check_count(name: str, value: Any) -> int:
+    """A positive whole number; a float with no fraction (`learn(1e5)`, as SB3 users write) counts as one."""
+    whole = isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer()
+    if isinstance(value, bool) or not (isinstance(value, (int, np.integer)) or whole) or value <= 0:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def check_space(owner: str, what: str, space: gym.Space, *kinds: type[gym.Space]) -> None:
+    """Refuse a space an agent cannot handle, naming it: "DQN needs a Discrete action space, got ...".
+
+    A Box must have a feature axis for a layer to take (not shape ()) and no axis of size 0 (a layer of no
+    units: oneDNN aborts the process on it, with no Python error)."""
+    empty = isinstance(space, gym.spaces.Box) and (space.shape == () or 0 in space.shape)
+    if not isinstance(space, kinds) or empty:
+        names = "Box (shape (n,) or more, n >= 1)" if empty else " or ".join(kind.__name__ for kind in kinds)
+        raise ValueError(f"{owner} needs a {names} {what} space, got {space}")
+
+
+def observation_check(space: gym.Space) -> Callable[[Any, int], None]:
+    """A check of one observation from the env against `space`, built once: a Discrete index in range (a
+    table would take -1 as its last row), a Box observation of the space's shape (a batch of one, or the
+    wrong size, would be stored as it came). The step is named in the error."""
+    if isinstance(space, gym.spaces.Discrete):
+        low, high = int(space.start), int(space.start + space.n)
+
+        def check(obs: Any, step: int) -> None:
+            index = isinstance(obs, (int, np.integer)) or (isinstance(obs, np.ndarray) and obs.shape == ())
+            if isinstance(obs, bool) or not index or not low <= obs < high:
+                raise ValueError(
+                    f"the env returned observation {obs!r} at step {step}: not an index of {space}"
+                )
+
+        return check
+    shape = getattr(space, "shape", None)
+
+    def check_shape(obs: Any, step: int) -> None:
+        if np.shape(obs) != shape:
+            got = np.shape(obs)
+            raise ValueError(f"the env returned an observation of shape {got} at step {step}, not {space}'s")
+
+    return check_shape
+
+
+def reward_number(reward: Any, step: int) -> float:
+    """The env's reward as a float; one that is not a finite number is refused, naming the step."""
+    try:
+        number = float(reward)
+    except (TypeError, ValueError):  # an array of shape (1,), None, a string of no number
+        raise TypeError(
+            f"the env returned a reward that is not a number, {reward!r}, at step {step}"
+        ) from None
+    if not math.isfinite(number):
+        raise FloatingPointError(f"the env returned a non-finite reward {number} at step {step}")
+    return number
