@@ -101,7 +101,7 @@ class Agent:
 
     def __init__(self, env: gym.Env | str, *, seed: int | None = None, **hyperparameters: Any) -> None:
         self.config = cfg.make_config(self.Config, type(self).__name__, hyperparameters)
-        self.env = make_env(env)
+        self.env = self._stepped_env = make_env(env)
         self.observation_space = self.env.observation_space
         self.action_space = self.env.action_space
         self.check_spaces(self.observation_space, self.action_space)
@@ -137,6 +137,15 @@ class Agent:
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         """Actions for a batch of observations."""
         raise NotImplementedError
+
+    def _take_env(self, env: gym.Env) -> None:
+        """Train on in `env` from a new episode; refused unless its spaces are the agent's (as a load's)."""
+        spaces = {"observation_space": self.observation_space, "action_space": self.action_space}
+        space_json.check_env_fits({k: space_json.space_to_json(v) for k, v in spaces.items()}, env)
+        self._obs, self._stepped_env = None, env
+
+    def _after_learn(self) -> None:
+        """Called when a learn() returns (ActorCritic checks the rows of a rollout not yet full)."""
 
     def _save(self, folder: Path) -> None:
         """Write what this agent's learning depends on into `folder`."""
@@ -187,6 +196,10 @@ class Agent:
         """Train for `total_timesteps` more env steps, continuing the episode in progress (a vectorised
         agent advances all its envs together, so it may overshoot by up to n_envs - 1)."""
         end = self.num_timesteps + check_count("total_timesteps", total_timesteps)
+        if callback is not None:
+            env_checks.check_callback(callback)
+        if self.env is not self._stepped_env:  # `agent.env = other` (SB3's set_env) since the last learn()
+            self._take_env(self.env)
         if getattr(self, "_obs", None) is not None and _elapsed(self.env) != self._elapsed_at_return:
             self._obs = None  # the user stepped or reset `env` (`evaluate(agent, agent.env)`): a new episode
         try:
@@ -195,15 +208,20 @@ class Agent:
                 for episode_return, length in self._step():
                     self.episode_returns.append(float(episode_return))
                     self.episode_lengths.append(int(length))
-                    stop = stop or (callback is not None and callback(self) is False)
+                    stop = stop or (callback is not None and env_checks.stops(callback(self)))
                 if stop:
-                    return self
+                    break
+            self._after_learn()
             return self
         finally:
             self._elapsed_at_return = _elapsed(self.env)
 
     def predict(self, obs: Any, deterministic: bool = True) -> Any:
         """One observation gives one action; a batch gives a batch."""
+        if not isinstance(deterministic, (bool, np.bool_)):  # SB3's predict(obs, state, ...) passes a state
+            raise TypeError(
+                f"deterministic must be True or False, got {deterministic!r} (predict takes no state)"
+            )
         batch, single = self._as_batch(obs)
         actions = self._act(batch, deterministic)
         return actions[0] if single else actions
@@ -262,20 +280,20 @@ class Agent:
             )
         if saved != cls.__name__:
             raise ValueError(f"the save at {folder} holds a {saved}, not a {cls.__name__}")
+        bare = ""
         if env is None:
             if config.get("env_id") is None:
                 raise ValueError(f"the save at {folder} names no env id: pass env=")
             env = make_env(config["env_id"], **saving.saved_env_kwargs(folder, config))
-            if config.get("env_wrappers"):  # a user's wrappers: their classes and state are not in the save
-                warnings.warn(
-                    f"the save at {folder} was trained inside wrappers {config['env_wrappers']} that a load "
-                    f"without env= does not rebuild: {config['env_id']} is used bare; pass env= to train or "
-                    "evaluate on the same env",
-                    stacklevel=2,
-                )
+            if config.get("env_wrappers"):  # a user's: their classes and state are not in the save
+                bare = f"inside wrappers {config['env_wrappers']}, which a load without env= does not rebuild"
         env = make_env(env)
-        space_json.check_space_fits("observation", config["observation_space"], env.observation_space)
-        space_json.check_space_fits("action", config["action_space"], env.action_space)
+        try:
+            space_json.check_env_fits(config, env)
+        except ValueError as error:
+            raise ValueError(f"{error} (trained {bare}: pass env=)" if bare else str(error)) from None
+        if bare:
+            warnings.warn(f"the save at {folder} was trained {bare}: pass env= to use the same", stacklevel=2)
         episodes = saving.load_npz(folder / "episodes.npz", ("returns", "lengths"))
         with users_global_streams():  # keras.saving.load_model draws from Python's `random`
             state = cls._read_state(folder)

@@ -1,12 +1,14 @@
 """What an agent checks of its env and its arguments, each refusal naming the value and where it came from.
 
 A space is checked once, at construction; what the env returns (observations, rewards) at every step of the
-agents that step their own env (tabular, DQN, DDPG, TD3), before any learning sees it. ActorCritic's vector
-envs check their own observations against the space, and its rollout checks the numbers once it is full.
+agents that step their own env (tabular, DQN, DDPG, TD3), before any learning sees it. ActorCritic checks a
+Discrete index at every step (agents/deep/rollout.py) and non-finite numbers once a rollout is full or its
+learn() returns.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from typing import Any
@@ -70,3 +72,22 @@ def reward_number(reward: Any, step: int) -> float:
     if not math.isfinite(number):
         raise FloatingPointError(f"the env returned a non-finite reward {number} at step {step}")
     return number
+
+
+def check_callback(callback: Any) -> None:
+    """A callback is f(agent), called after each finished episode: anything else (a list, an SB3
+    BaseCallback, an old f(locals, globals)) is refused before a step, not at the first episode's end."""
+    try:
+        inspect.signature(callback).bind(None)
+    except TypeError:  # not callable, or not with one argument
+        raise TypeError(
+            "callback must be a function f(agent) -> bool | None, called after each finished episode; "
+            f"got {callback!r}"
+        ) from None
+    except ValueError:  # a builtin without a signature: called as it is
+        pass
+
+
+def stops(answer: Any) -> bool:
+    """False stops learn(), numpy's too (`np.mean(...) > x`); anything else, None too, goes on."""
+    return answer is False or answer is np.False_

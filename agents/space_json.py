@@ -26,6 +26,12 @@ def space_to_json(space: gym.Space) -> dict[str, Any]:
     raise ValueError(f"cannot describe the space {space}: only Discrete and Box are supported")
 
 
+def check_env_fits(saved: dict[str, Any], env: gym.Env) -> None:
+    """Both of the env's spaces against `saved`'s "observation_space" and "action_space" (as JSON)."""
+    for what in ("observation", "action"):
+        check_space_fits(what, saved[f"{what}_space"], getattr(env, f"{what}_space"))
+
+
 def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space) -> None:
     """Raise ValueError when the env's `space` is not the one the save was trained on."""
     try:

@@ -21,11 +21,22 @@ import dataclasses
 import json
 import os
 import sys
+from pathlib import Path
 from typing import Any
 
 from agents.registry import AGENTS
 from experiment import sweep
-from experiment.inputs import BAD_INPUT, UsageError, integer, parse_seeds, refuse, split_sets, typed
+from experiment.inputs import (
+    BAD_INPUT,
+    UsageError,
+    integer,
+    parse_seeds,
+    refuse,
+    refuse_repeated_sets,
+    split_sets,
+    typed,
+)
+from experiment.jobs import is_finished
 from experiment.playback import evaluate_save
 from experiment.runs import RunSpec, resume_run, start_run
 
@@ -158,6 +169,11 @@ def resume_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbo
         refuse(flags, "cannot be used with --resume of a sweep: its plan decides it")
         return sweep.resume_sweep(args.resume, verbose=verbose, **_backend(args))
     refuse(_sweep_flags(args), "goes only with a sweep")
+    given = Path(args.resume).resolve()
+    run = given if (given / "run.json").is_file() else given.parent
+    above = next((folder for folder in run.parents if sweep.is_sweep(folder)), None)
+    if above is not None and is_finished(run):  # its result.json and the sweep's summary would go stale
+        raise UsageError(f"{run} is a finished run of the sweep in {above}: copy it out to train it on")
     if args.timesteps is None:
         raise UsageError("--resume needs --timesteps N, the number of steps to add")
     return resume_run(
@@ -168,9 +184,15 @@ def resume_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbo
 def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbose: bool) -> dict[str, Any]:
     agent, env = args.agent or "actor-critic", args.env or "CartPole-v1"
     settings = {k: v for k, v in _settings(args).items() if v is not None}
-    if args.seeds is not None or args.grid:
+    if args.map and env.rpartition(":")[2] != "RobotMaze-v0":  # another env's desc is no maze map
+        raise UsageError(f"--map is a RobotMaze-v0 map file, not an argument of {env}: --set env.KEY=VALUE")
+    if args.grid and args.seeds is None:
+        raise UsageError("--grid goes only with --seeds (a sweep): --seeds 0 for one seed")
+    if settings.get("eval_every") == 0 and settings.get("stop_when_solved"):
+        raise UsageError("--stop-when-solved needs evaluations, and --eval-every 0 makes none")
+    if args.seeds is not None:
         refuse({"--seed": args.seed}, "cannot be used with --seeds")
-        seeds = parse_seeds(args.seeds if args.seeds is not None else "0")
+        seeds = parse_seeds(args.seeds)
         return sweep.run_sweep(
             agent, env, seeds=seeds, grid=args.grid, out=args.out, sets=sets, verbose=verbose,
             timesteps=args.timesteps, **settings, **_backend(args),
@@ -190,6 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     verbose = not args.json or sys.stdout.isatty()
     sets = [*args.set, *([f"desc_file={args.map}"] if args.map else [])]
     try:
+        refuse_repeated_sets(sets)
         if args.evaluate is not None:
             result = evaluate_mode(args, sets, verbose)
         else:

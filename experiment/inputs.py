@@ -7,6 +7,7 @@ exits with status 2 (`BAD_INPUT` lists the exception types that mean bad input r
 from __future__ import annotations
 
 import difflib
+import importlib
 import json
 import math
 import os
@@ -28,10 +29,24 @@ class UsageError(ValueError):
 
 
 def check_env_id(env_id: str) -> None:
-    """An unknown id is answered with the nearest registered one."""
-    if env_id not in gym.registry:
+    """An unknown id is answered with the nearest registered one. gymnasium's `module:EnvId` (as gym.make
+    takes it) imports the module that registers a user's own env first, as rl-zoo3's --gym-packages does."""
+    module, _, name = env_id.rpartition(":")
+    if module:
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            raise UsageError(f"--env {env_id!r}: cannot import {module!r} ({error})") from None
+        if name not in gym.registry:
+            raise UsageError(f"--env {env_id!r}: importing {module!r} registered no env {name!r}")
+    elif env_id not in gym.registry:
         near = difflib.get_close_matches(env_id, list(gym.registry), n=1, cutoff=0.5)
-        raise UsageError(f"unknown env {env_id!r}" + (f"; did you mean {near[0]!r}?" if near else ""))
+        hint = (
+            f"; did you mean {near[0]!r}?"
+            if near
+            else "; an env of your own: --env MODULE:ID, MODULE registering it"
+        )
+        raise UsageError(f"unknown env {env_id!r}{hint}")
 
 
 def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, **extra: Any) -> gym.Env:
@@ -40,7 +55,7 @@ def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, **extra: Any
     try:
         return gym.make(env_id, **(env_kwargs or {}), **extra)
     except gym.error.DependencyNotInstalled:
-        if "box2d" in str(gym.spec(env_id).entry_point):
+        if "box2d" in str(gym.spec(env_id.rpartition(":")[2]).entry_point):
             raise UsageError(
                 f'{env_id} needs Box2D: pip install -e ".[box2d]" (or pip install "gymnasium[box2d]")'
             ) from None
@@ -60,10 +75,19 @@ def split_sets(sets: list[str] | dict[str, Any]) -> tuple[dict[str, Any], dict[s
         if key == "desc_file":
             env_kwargs["desc"] = read_map(value)
         elif key.startswith("env."):
-            env_kwargs[key[4:]] = _json_or_text(value) if isinstance(value, str) else value
+            env_kwargs[key[4:]] = json_or_text(value) if isinstance(value, str) else value
         else:
             hyperparameters[key] = value
     return hyperparameters, env_kwargs
+
+
+def refuse_repeated_sets(sets: list[str]) -> None:
+    """A key given to --set twice (or --map with desc_file=): the last would win without a word."""
+    keys = [_split(item)[0] for item in sets]
+    twice = next((key for i, key in enumerate(keys) if key in keys[:i]), None)
+    if twice is not None:
+        also = " (--map is desc_file=PATH)" if twice == "desc_file" else ""
+        raise UsageError(f"--set {twice} is given twice{also}: give it once")
 
 
 def typed(agent: str, hyperparameters: dict[str, Any]) -> dict[str, Any]:
@@ -87,7 +111,7 @@ PYTHON_WORDS = {"True": True, "False": False, "None": None}
 (truthy), as the hyperparameters' own parser already reads it."""
 
 
-def _json_or_text(text: str) -> Any:
+def json_or_text(text: str) -> Any:
     if text in PYTHON_WORDS:
         return PYTHON_WORDS[text]
     try:

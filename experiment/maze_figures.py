@@ -89,7 +89,8 @@ def policy_map(agent: Agent, env: Any, out: str | os.PathLike, *, title: str = "
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     extent = (-0.5, ncol - 0.5, nrow - 0.5, -0.5)
-    image = ax.imshow(np.ma.masked_invalid(grid), cmap="viridis", extent=extent, interpolation="nearest")
+    shown = np.ma.masked_where(~(np.abs(grid) <= 1e30), grid)  # NaN, and values no colour bar can span
+    image = ax.imshow(shown, cmap="viridis", extent=extent, interpolation="nearest")  # (initial_value=1e308)
     fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label="state value")
     special = {"#": ("#3c3c46", ""), "G": ("#3cbe5a", "G"), "M": ("#d73232", "M")}
     for r, line in enumerate(maze.desc):

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import gymnasium as gym
 import numpy as np
 
 from agents import saving
@@ -79,16 +80,18 @@ def evaluate_save(
     config = read_config(save)
     env_id = env or config.get("env_id")
     kwargs = dict(env_kwargs or {})
-    if env_id == config.get("env_id"):  # its own env: the saved arguments (its map), then the user's
+    if env_id is None:
+        raise UsageError(f"the save at {save} names no env: pass --env")
+    if env is None and env_id not in gym.registry:  # a user's own env, registered by a module of theirs
+        raise UsageError(f"the save's env {env_id!r} is not registered here: pass --env MODULE:{env_id}")
+    if env_id.rpartition(":")[2] == config.get("env_id"):  # its own (`module:` or not): the saved arguments,
         unsaved = set(config.get("env_kwargs_unsaved") or [])  # a save could not keep them: given now?
         saved = (
             config.get("env_kwargs", {})
             if unsaved <= kwargs.keys()
             else saving.saved_env_kwargs(save, config)
         )
-        kwargs = with_saved_env_kwargs(dict(saved), kwargs)
-    if env_id is None:
-        raise UsageError(f"the save at {save} names no env: pass --env")
+        kwargs = with_saved_env_kwargs(dict(saved), kwargs)  # then the user's
     eval_env = make_env(env_id, kwargs)
     agent = runs.load_save(save, env=eval_env)
     run = {**runs.read_run(save), "agent": agent_name(agent), "env": env_id, "seed": agent.seed}

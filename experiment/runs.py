@@ -26,7 +26,7 @@ from agents.evaluation import evaluate
 from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset, preset_timesteps
 from experiment import figures, folder_lock, maze_figures
 from experiment.exact import exact_check, exact_line
-from experiment.inputs import UsageError, make_env, positive_count
+from experiment.inputs import UsageError, check_env_id, make_env, positive_count
 from experiment.quiet import quiet_agent_class, quiet_tensorflow
 from experiment.training import Checks, Session, learn_with_checks
 
@@ -229,7 +229,8 @@ def resume_run(
             raise UsageError(f"--out cannot move the run in {home}: resume appends to its own run folder")
         with folder_lock.holding(home):
             save = saving.resolve_save(folder)  # under the lock: the newest save, not one a driver replaced
-            return _go_on(load_save(save), save, home, read_run(save), **go_on)
+            check_env_id((run := read_run(save))["env"])  # `module:EnvId` imports it: the save's id is known
+            return _go_on(load_save(save), save, home, run, **go_on)
     save = saving.resolve_save(folder)  # a bare save: start a run folder for it
     learner = load_save(save)
     config = read_config(save)

@@ -25,6 +25,7 @@ from experiment.inputs import (
     BAD_INPUT,
     check_env_id,
     check_map_files,
+    json_or_text,
     map_files,
     positive_count,
     refuse_changed_meaning,
@@ -51,8 +52,7 @@ def split_values(text: str, strict: bool = True) -> list[str]:
         if depth < 0:
             break
         if ch == "," and depth == 0:
-            parts.append(current)
-            current = ""
+            parts, current = [*parts, current], ""
         else:
             current += ch
     if depth != 0:
@@ -73,7 +73,8 @@ def parse_grid(items: Sequence[str], strict: bool = True) -> list[dict[str, str]
             raise ValueError(f"--grid {item!r}: use KEY=V1,V2,...")
         if key.strip() in dict(axes):
             raise ValueError(f"--grid names {key.strip()!r} twice")
-        repeated = next((v for i, v in enumerate(options) if v in options[:i]), None)
+        meant = [json_or_text(v) for v in options] if strict else options  # 0.9 and 0.90 are one point
+        repeated = next((v for i, v in enumerate(options) if meant[i] in meant[:i]), None)
         if repeated is not None:  # two points would share one folder per seed
             raise ValueError(f"--grid {key.strip()} lists {repeated} twice")
         axes.append((key.strip(), options))
@@ -131,8 +132,7 @@ def plan_points(plan: dict[str, Any]) -> list[tuple[str, dict[str, Any], RunSpec
 
 
 def plan_runs(plan: dict[str, Any]) -> list[dict[str, Any]]:
-    """Every run of a sweep plan: its seed, grid point and its name, folder (relative to OUT), RunSpec as
-    JSON."""
+    """Every run of a sweep plan: its seed, grid point, point name, folder (relative to OUT), RunSpec JSON."""
     runs = []
     for name, point, spec in plan_points(plan):
         for seed in plan["seeds"]:
@@ -294,7 +294,7 @@ def sweep_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
 
 def summarise(runs: list[dict[str, Any]], points: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
     """Per-run rows and, per grid point (name, values), the aggregate of the final evaluation means of its
-    good runs. Runs are matched by name, the text typed: "1" and "1.0" are two points, though 1 == 1.0."""
+    good runs, matched by name, the text typed ("1" and "1.0", both in an older plan, are two points)."""
     rows = []
     for r in runs:
         row = {

@@ -52,6 +52,7 @@ class Session:
         self.tensorboard = TensorBoardLog(self.folder / "tensorboard", agent) if tensorboard else None
         self._started = time.perf_counter()  # after TensorFlow's import, which is not training time
         self.progress = ProgressBar(agent, total_timesteps) if progress else None
+        self.episodes_logged = len(agent.episode_returns)
 
     @property
     def seconds(self) -> float:
@@ -62,6 +63,7 @@ class Session:
         self.metrics(agent)
         if self.tensorboard is not None:
             self.tensorboard(agent)
+        self.episodes_logged = len(agent.episode_returns)
         self.refresh(agent)
 
     def log_eval(self, agent: Agent, returns: list[float]) -> tuple[float, float]:
@@ -147,6 +149,10 @@ def learn_with_checks(
                 return True
     except KeyboardInterrupt:
         session.close()
+        # Ctrl-C between an episode's record and its log (in `learn`): the checkpoint keeps what was logged,
+        # so a resume's metrics.csv and TensorBoard count the episodes the save counts.
+        kept = session.episodes_logged
+        del agent.episode_returns[kept:], agent.episode_lengths[kept:]
         agent.save(folder / "checkpoint")
         if on_checkpoint is not None:
             on_checkpoint()

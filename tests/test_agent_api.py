@@ -266,3 +266,11 @@ def test_building_and_loading_a_deep_agent_leaves_the_users_global_streams_alone
     agents.DQN("CartPole-v1", seed=0, learning_starts=10).learn(20).save(tmp_path / "dqn")
     agents.load_agent(tmp_path / "dqn")
     assert got + draws() == expected
+
+
+def test_unseeded_deep_agents_start_from_other_weights() -> None:
+    """seed=None is fresh randomness, as in SB3: a loop building unseeded agents to see run-to-run spread
+    must not get one start over and over (Python's `random` is put back after each build)."""
+    starts = [agents.DQN("CartPole-v1").q_network.weights[0].numpy() for _ in range(2)]
+    starts += [agents.ActorCritic("CartPole-v1").actor.weights[0].numpy() for _ in range(2)]
+    assert not np.array_equal(starts[0], starts[1]) and not np.array_equal(starts[2], starts[3])

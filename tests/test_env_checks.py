@@ -119,10 +119,25 @@ def test_a_load_without_env_says_the_saves_wrappers_are_not_rebuilt(tmp_path: Pa
     """Trained inside NormalizeReward, a save loaded by id alone came back on the bare env, without a word."""
     wrapped = gym.wrappers.NormalizeReward(gym.make("CartPole-v1"))
     make_agent("dqn", wrapped, seed=0, learning_starts=10).learn(20).save(tmp_path / "wrapped")
-    with pytest.warns(UserWarning, match=r"inside wrappers \['NormalizeReward'\].*pass env="):
+    with pytest.warns(UserWarning, match=r"inside wrappers \[.NormalizeReward.\].*pass env="):
         load_agent(tmp_path / "wrapped")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         load_agent(tmp_path / "wrapped", env=gym.wrappers.NormalizeReward(gym.make("CartPole-v1")))
         make_agent("dqn", "CartPole-v1", seed=0, learning_starts=10).learn(20).save(tmp_path / "bare")
         load_agent(tmp_path / "bare")
+
+
+def test_actor_critic_refuses_a_non_finite_observation_at_the_end_of_a_short_learn() -> None:
+    """Its rollout is checked when full; a learn() ending inside one returned as if all were well, and the
+    run's NaN came out only at the next learn() (or never, for a short train.py run)."""
+    box = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    env = Odd(box, lambda t: np.full(2, np.nan if t == 2 else 0.0, np.float32), action_space=box)
+    with pytest.raises(FloatingPointError, match="non-finite observation from the env at step 1"):
+        ActorCritic(env, seed=0, n_envs=1, n_steps=5).learn(4)
+
+
+def test_actor_critic_refuses_an_observation_outside_a_discrete_space() -> None:
+    env = Odd(gym.spaces.Discrete(3), lambda t: -1 if t == 2 else t % 3)
+    with pytest.raises(ValueError, match=r"observation -1: not an index of Discrete\(3\)"):
+        ActorCritic(env, seed=0, n_envs=2).learn(20)

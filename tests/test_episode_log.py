@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import csv
 
+import pytest
+
 from agents import ActorCritic, Agent
 
 
@@ -50,3 +52,23 @@ def test_metrics_csv_has_a_row_per_episode_with_several_envs(tmp_path):
     assert [int(r["episode"]) for r in rows] == list(range(1, len(saved.episode_returns) + 1))
     assert [float(r["return"]) for r in rows] == saved.episode_returns
     assert [int(r["length"]) for r in rows] == saved.episode_lengths
+
+
+def test_ctrl_c_between_an_episodes_record_and_its_log_keeps_the_checkpoint_and_the_log_alike(tmp_path):
+    """A Ctrl-C that lands in learn() after an episode is recorded, before the session logs it: the checkpoint
+    counted an episode metrics.csv never had, and a resume's episode column jumped by two."""
+    from agents import QLearning, load_agent
+    from experiment.training import Checks, Session, learn_with_checks
+
+    class InterruptedAtThird(Session):  # the interrupt, injected where a real one can land
+        def __call__(self, agent):
+            if len(agent.episode_returns) == 3:
+                raise KeyboardInterrupt
+            super().__call__(agent)
+
+    agent = QLearning("FrozenLake-v1", seed=0)
+    with pytest.raises(KeyboardInterrupt), InterruptedAtThird(tmp_path, agent) as session:
+        learn_with_checks(agent, 5_000, session, Checks())
+    rows = [r for r in (tmp_path / "metrics.csv").read_text().splitlines()[1:] if r.startswith("train")]
+    saved = load_agent(tmp_path / "checkpoint")
+    assert len(rows) == len(saved.episode_returns) == len(saved.episode_lengths) == 2

@@ -142,3 +142,12 @@ def test_tensorboard_drops_the_steps_a_killed_run_wrote_past_the_save_it_resumes
     assert steps == sorted(set(steps)) and 300 < steps[-1] <= older.num_timesteps == 400
     assert [s for s in steps if s <= 100] == [s for s in lost if s <= 100]
     assert len(list((tmp_path / "tensorboard").iterdir())) == 2  # the two writers' files, no temp file
+
+
+def test_policy_map_of_values_no_colour_bar_can_span(tmp_path: Path) -> None:
+    """initial_value=1e308 trains and saves, then failed drawing policy.png ("arange: cannot compute length"),
+    which train.py reported as bad input after the training had succeeded. Such cells are left blank."""
+    agent = QLearning("RobotMaze-v0", seed=0, initial_value=1e308).learn(2_000)
+    assert (state_values(agent, np.arange(392)) == 1e308).any()  # never-visited states keep it
+    out = policy_map(agent, agent.env, tmp_path / "policy.png")
+    assert Image.open(out).size[0] > 100

@@ -169,3 +169,41 @@ def test_an_unbounded_ddpg_actor_bootstraps_from_actions_within_the_bounds():
     q_at_bound = agent.target_networks["critic"]([next_obs, np.full((4, 1), 2.0, np.float32)])[:, 0]
     y = agent.td_targets(np.zeros(4, np.float32), next_obs, np.zeros(4, np.float32))
     np.testing.assert_allclose(y, agent.config.gamma * q_at_bound.numpy(), rtol=1e-6)
+
+
+class HalfPrecisionDQN(DQN):
+    """keras.io's mixed precision: float16 hidden layers, a float32 head begun near 0 (keras.io's DDPG)."""
+
+    def build_q_network(self) -> keras.Model:
+        obs = keras.Input((4,))
+        x = keras.layers.Dense(32, activation="relu", dtype="mixed_float16")(obs)
+        small = keras.initializers.RandomUniform(-0.003, 0.003, seed=0)
+        return keras.Model(obs, keras.layers.Dense(2, kernel_initializer=small, dtype="float32")(x))
+
+
+def test_a_float16_layer_acts_through_the_model_not_numpy() -> None:
+    """float32 numpy passed the one-time check on a fresh float16 network, then drifted from it as it
+    learned (1e-2 in Q), and a load of the same weights, failing the check, acted otherwise."""
+    agent = HalfPrecisionDQN("CartPole-v1", seed=0)
+    assert not agent._acting.in_numpy
+    x = np.random.default_rng(0).normal(size=(5, 4)).astype(np.float32)
+    assert np.array_equal(agent.predict(x), np.argmax(np.asarray(agent.q_network(x)), axis=1))
+
+
+class NestedSubclassDQN(DQN):
+    def build_q_network(self) -> keras.Model:
+        class Head(keras.Model):
+            def __init__(self) -> None:
+                super().__init__()
+                self.dense = keras.layers.Dense(2)
+
+            def call(self, x):
+                return self.dense(x)
+
+        obs = keras.Input((4,))
+        return keras.Model(obs, Head()(keras.layers.Dense(8)(obs)))
+
+
+def test_a_subclassed_model_inside_a_functional_one_is_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="the Q-network holds a subclassed Head: build it functionally"):
+        NestedSubclassDQN("CartPole-v1", seed=0)

@@ -89,8 +89,7 @@ class ActorCritic(Agent):
     def _setup(self) -> None:
         networks.seed_everything(self.seed)
         c = self.config
-        self.actor = self.build_actor()
-        self.critic = self.build_critic()
+        self.actor, self.critic = self.build_actor(), self.build_critic()
         self.log_std, self._exploration = None, None
         if c.use_sde and self.discrete_actions:
             raise ValueError(f"use_sde needs a Box action space, got {self.action_space}")
@@ -247,7 +246,9 @@ class ActorCritic(Agent):
 
     def _step(self) -> list[tuple[float, int]]:
         """One step of every env, stored at row t of the rollout; the update runs when the rollout is full."""
-        if self.runner.obs is None:
+        if self.runner.obs is None or self.runner.env is not self.env:  # `agent.env = other`: copies of it
+            if self.runner.env is not self.env:
+                self.runner = VectorRunner(self.env, self.config.n_envs)
             self.runner.reset(self._reset_seed())
             self.rollout.t = 0
             if self.reward_normalizer is not None:
@@ -267,13 +268,12 @@ class ActorCritic(Agent):
             self._learn_from_rollout()
         return step.finished
 
+    def _after_learn(self) -> None:  # a learn() ending inside a rollout: its rows are checked now
+        self.rollout.refuse_non_finite(self.num_timesteps)
+
     def _learn_from_rollout(self) -> None:
         r = self.rollout
-        bad = r.first_non_finite()
-        if bad is not None:
-            what, t = bad
-            at = self.num_timesteps - (r.n_steps - t) * r.n_envs
-            raise FloatingPointError(f"non-finite {what} from the env at step {at}: training stopped")
+        r.refuse_non_finite(self.num_timesteps)
         if self._update_graph is None:  # Grappler off: 0.05 s less start-up (agents/deep/graph_calls.py)
             self._update_graph = graph_calls.without_grappler(self._update.get_concrete_function())
         batch = (r.obs, r.next_obs, r.actions, r.rewards, r.terminated, r.done)

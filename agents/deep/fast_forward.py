@@ -103,8 +103,10 @@ def _chain(model: keras.Model, index: dict[int, int]) -> list[Op] | None:
     chain when every layer takes the previous layer's output and the model's output is the last layer's.
     """
     layers = [layer for layer in model.layers if not isinstance(layer, keras.layers.InputLayer)]
-    if not layers:
-        return None
+    if not layers or any(
+        keras.backend.standardize_dtype(layer.compute_dtype) != "float32" for layer in layers
+    ):
+        return None  # a float16 or bfloat16 layer is the model's arithmetic, not numpy's float32
     if not isinstance(model, keras.Sequential):
         try:
             tensors = [model.inputs[0], *(layer.output for layer in layers)]

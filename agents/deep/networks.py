@@ -24,10 +24,9 @@ from agents.deep import model_files
 
 
 def seed_everything(seed: int | None) -> None:
-    """Seed Keras' initialisers, Python's and TensorFlow's generators: one seed, the same networks. (Python's
-    and numpy's global streams are the user's again once the agent is built: agents.base.Agent.__init__.)"""
-    if seed is not None:
-        keras.utils.set_random_seed(seed)
+    """Seed Keras' initialisers and TensorFlow's generators (Python's and numpy's, reset too, come back)."""
+    # None: fresh entropy (Keras would draw from Python's `random`, put back after each build: same weights)
+    keras.utils.set_random_seed(int(np.random.SeedSequence().generate_state(1)[0]) if seed is None else seed)
 
 
 def observation_input(space: gym.Space, name: str = "obs") -> tuple[keras.KerasTensor, keras.KerasTensor]:
@@ -189,6 +188,8 @@ def check_model(
         )
     last = model_files.producer(outputs[0])
     while isinstance(last, keras.Model):  # a nested model's own last layer
+        if not hasattr(last, "outputs"):  # a subclass with its own call(): no graph to read or to save
+            raise ValueError(f"the {what} holds a subclassed {type(last).__name__}: build it functionally")
         last = model_files.producer(last.outputs[0])
     if logits and (
         isinstance(last, keras.layers.Softmax)

@@ -77,11 +77,23 @@ class VectorRunner:
         self.env, self.n_envs = env, n_envs
         self.venv: gym.vector.VectorEnv | None = None
         self.obs: np.ndarray | None = None
+        space = env.observation_space  # a Discrete index out of range: a one-hot of the wrong row, or none
+        self.indices = (
+            (space.start, space.start + space.n) if isinstance(space, gym.spaces.Discrete) else None
+        )
+
+    def _check_indices(self, obs: np.ndarray) -> None:
+        if self.indices is not None and (obs.min() < self.indices[0] or obs.max() >= self.indices[1]):
+            bad = obs[(obs < self.indices[0]) | (obs >= self.indices[1])][0]
+            raise ValueError(
+                f"an env returned observation {bad}: not an index of {self.env.observation_space}"
+            )
 
     def reset(self, seed: int) -> None:
         if self.venv is None:
             self.venv = make_vector_env(self.env, self.n_envs)
         self.obs, _ = self.venv.reset(seed=seed)
+        self._check_indices(self.obs)
         self.returns = np.zeros(self.n_envs)
         self.lengths = np.zeros(self.n_envs, np.int64)
 
@@ -100,6 +112,9 @@ class VectorRunner:
                 next_obs[i] = info["final_obs"][i]
                 finished.append((float(self.returns[i]), int(self.lengths[i])))
                 self.returns[i], self.lengths[i] = 0.0, 0
+        self._check_indices(next_obs)
+        if next_obs is not obs:
+            self._check_indices(obs)
         self.obs = obs
         return VectorStep(next_obs, rewards, terminated, done, finished)
 
@@ -140,20 +155,31 @@ class Rollout:
         self.t = t + 1
 
     def first_non_finite(self) -> tuple[str, int] | None:
-        """("observation" or "reward", row) of the earliest non-finite number the envs gave, else None.
+        """("observation" or "reward", row) of the earliest non-finite number among the rows filled so far,
+        else None. Checked once a rollout is full, not at every step (the speed of a step of 4 CartPoles).
 
         Row t of `rewards` and `next_obs` came from step t; `obs` only repeats them (or holds a reset's
         observation), so it is looked at last.
         """
+        if self.t == 0:
+            return None
         checks = [("reward", self.rewards)]
         if self.obs_dtype == np.float32:
             checks += [("observation", self.next_obs), ("observation", self.obs)]
         found = []
         for what, array in checks:
-            rows = ~np.isfinite(array.reshape(self.n_steps, -1)).all(axis=1)
+            rows = ~np.isfinite(array[: self.t].reshape(self.t, -1)).all(axis=1)
             if rows.any():
                 found.append((int(np.argmax(rows)), what))
         if not found:
             return None
         row, what = min(found, key=lambda item: item[0])  # min keeps the first of equal rows
         return what, row
+
+    def refuse_non_finite(self, num_timesteps: int) -> None:
+        """Stop training at the earliest non-finite number of the rows so far, naming its env step."""
+        bad = self.first_non_finite()
+        if bad is not None:
+            what, row = bad
+            at = num_timesteps - (self.t - row) * self.n_envs
+            raise FloatingPointError(f"non-finite {what} from the env at step {at}: training stopped")

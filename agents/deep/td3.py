@@ -136,3 +136,13 @@ class TD3(DDPG):
         shape = (c.gradient_steps, c.batch_size, *self.action_space.shape)
         smoothing = self.rng.standard_normal(shape, dtype=np.float32)
         return self._run_update(*batch, smoothing)
+
+    def _extra_state(self) -> dict[str, np.ndarray]:
+        """DDPG's, and the last actor loss: a block with no actor update reports it again, so a loaded agent
+        would otherwise log 0 until its next one."""
+        return {**super()._extra_state(), "actor_loss": np.asarray(self._actor_loss.numpy(), np.float32)}
+
+    def _set_extra_state(self, arrays: dict[str, np.ndarray]) -> None:
+        super()._set_extra_state(arrays)
+        if "actor_loss" in arrays:  # saves before 2026-12-25 do not hold it
+            self._actor_loss.assign(float(arrays["actor_loss"]))

@@ -1,0 +1,56 @@
+"""Flags that would cancel or ignore each other are refused in one line (exit 2), before any run starts.
+
+Found by an rl-zoo3 user's audit: `--map A --set desc_file=B` used A without a word, as did a key given to
+--set twice; --map was passed to FrozenLake as its `desc`; `--grid` without `--seeds` ran a sweep on seed 0;
+`--eval-every 0 --stop-when-solved` could never stop; `--grid gamma=0.9,0.90` ran one value twice.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from experiment.cli import main
+
+MAZE = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--timesteps", "1000", "--no-progress"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [
+        (
+            ["--map", "A.map", "--set", "desc_file=B.map"],
+            "--set desc_file is given twice (--map is desc_file=PATH)",
+        ),
+        (["--set", "gamma=0.9", "--set", "gamma=0.5"], "--set gamma is given twice: give it once"),
+        (["--grid", "gamma=0.9,0.5"], "--grid goes only with --seeds (a sweep)"),
+        (["--eval-every", "0", "--stop-when-solved"], "--stop-when-solved needs evaluations"),
+        (["--seeds", "0-1", "--grid", "gamma=0.9,0.90"], "--grid gamma lists 0.90 twice"),
+    ],
+)
+def test_conflicting_flags_are_refused(tmp_path: Path, capsys, extra: list[str], says: str) -> None:
+    (tmp_path / "A.map").write_text("S.G\n")
+    (tmp_path / "B.map").write_text("S..G\n")
+    extra = [e.format(A=tmp_path / "A.map", B=tmp_path / "B.map") for e in extra]
+    assert main([*MAZE, *extra, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_maze_map_is_refused_for_another_env(tmp_path: Path, capsys) -> None:
+    (tmp_path / "a.map").write_text("S.G\n")
+    args = ["--agent", "q-learning", "--env", "FrozenLake-v1", "--map", str(tmp_path / "a.map")]
+    assert main([*args, "--out", str(tmp_path / "out")]) == 2
+    assert "--map is a RobotMaze-v0 map file, not an argument of FrozenLake-v1" in capsys.readouterr().err
+
+
+def test_a_finished_run_of_a_sweep_is_not_resumed_in_place(tmp_path: Path, capsys) -> None:
+    """Its model/ moved on while its result.json and the sweep's summary.json kept the old figures."""
+    sweep = ["--agent", "q-learning", "--env", "FrozenLake-v1", "--seeds", "0-1", "--timesteps", "500"]
+    assert main([*sweep, "--no-progress", "--out", str(tmp_path / "sweep")]) == 0
+    capsys.readouterr()
+    for folder in ("seed_0", "seed_0/model"):
+        assert main(["--resume", str(tmp_path / "sweep" / folder), "--timesteps", "500"]) == 2
+        assert "is a finished run of the sweep in" in capsys.readouterr().err

@@ -1,0 +1,68 @@
+"""What a Stable-Baselines3 user writes out of habit does what they mean, or is refused before a step.
+
+Found by an SB3 user's audit: a callback returning numpy's False did not stop, an SB3 callback object failed
+only after the first episode, predict(obs, state) acted at random, and `agent.env = other` was used by DQN
+but silently ignored by ActorCritic (which went on stepping copies of the old env).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents import DQN, ActorCritic, QLearning, load_agent, make_agent
+
+
+def test_a_callback_returning_numpys_false_stops_learn() -> None:
+    agent = make_agent("q-learning", "FrozenLake-v1", seed=0)
+    agent.learn(5_000, callback=lambda a: np.mean(a.episode_returns[-5:]) > 1e9)  # np.False_ each episode
+    assert len(agent.episode_returns) == 1
+    going = make_agent("q-learning", "FrozenLake-v1", seed=0).learn(2_000, callback=lambda a: None)
+    assert going.num_timesteps == 2_000  # None goes on, as the contract says
+
+
+@pytest.mark.parametrize(
+    "callback",
+    [
+        [lambda a: None],
+        lambda locals_, globals_: True,
+        3,
+    ],  # a list, SB3's old f(locals, globals), no function
+)
+def test_a_callback_that_is_not_f_of_the_agent_is_refused_before_a_step(callback) -> None:
+    agent = QLearning("FrozenLake-v1", seed=0)
+    with pytest.raises(TypeError, match=r"callback must be a function f\(agent\)"):
+        agent.learn(1_000, callback=callback)
+    assert agent.num_timesteps == 0
+
+
+def test_predict_takes_no_state_in_deterministics_place() -> None:
+    agent = QLearning("FrozenLake-v1", seed=0)
+    with pytest.raises(
+        TypeError, match=r"deterministic must be True or False, got None \(predict takes no state\)"
+    ):
+        agent.predict(0, None)
+    assert agent.predict(0, np.True_) == agent.predict(0)
+
+
+@pytest.mark.parametrize("cls", [DQN, ActorCritic])
+def test_an_env_assigned_to_the_agent_is_the_one_it_trains_on(cls) -> None:
+    agent = cls("CartPole-v1", seed=0).learn(300)
+    agent.env = gym.make("CartPole-v1", max_episode_steps=5)
+    before = len(agent.episode_returns)
+    agent.learn(300)
+    assert agent.episode_lengths[before:] and max(agent.episode_lengths[before:]) <= 5
+    agent.env = gym.make("MountainCar-v0")
+    with pytest.raises(ValueError, match="does not fit the env's"):
+        agent.learn(10)
+
+
+def test_a_load_that_cannot_use_the_bare_env_says_to_pass_the_wrapped_one(tmp_path) -> None:
+    wrapped = gym.wrappers.NormalizeObservation(gym.make("CartPole-v1"))  # its bounds are (-inf, inf)
+    DQN(wrapped, seed=0, learning_starts=10).learn(20).save(tmp_path / "a")
+    with pytest.raises(
+        ValueError, match=r"does not fit.*trained inside wrappers \['NormalizeObservation'\].*pass env="
+    ):
+        load_agent(tmp_path / "a")
+    load_agent(tmp_path / "a", env=gym.wrappers.NormalizeObservation(gym.make("CartPole-v1")))
