@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     add = p.add_argument
     add("--agent", help=f"one of {', '.join(AGENTS)} (default actor-critic)")
     add("--env", help="any registered gymnasium id, RobotMaze-v0 included (default CartPole-v1)")
-    add("--timesteps", type=integer, metavar="N", help="env steps to train (default: the preset's)")
+    add("-n", "--timesteps", type=integer, metavar="N", help="env steps to train (default: the preset's)")
     add("--seed", type=int, help="random seed (default 0)")
     add("--out", metavar="DIR", help="run folder (default runs/<env>__<agent>__<seed>__<time>)")
     add("--set", action="append", default=[], metavar="KEY=VALUE",

@@ -141,3 +141,24 @@ def test_actor_critic_refuses_an_observation_outside_a_discrete_space() -> None:
     env = Odd(gym.spaces.Discrete(3), lambda t: -1 if t == 2 else t % 3)
     with pytest.raises(ValueError, match=r"observation -1: not an index of Discrete\(3\)"):
         ActorCritic(env, seed=0, n_envs=2).learn(20)
+
+
+def test_actor_critic_starts_new_episodes_after_an_env_raised() -> None:
+    """A user who catches an env's error and learns on: one copy had stepped and the other had not, so an
+    episode was recorded a step short (or long), where every episode is 4 steps."""
+
+    class Flaky(Odd):
+        calls = 0
+
+        def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict]:
+            Flaky.calls += 1
+            if Flaky.calls == 12:  # the second copy, once the first has stepped
+                raise RuntimeError("the simulator hiccuped")
+            return super().step(action)
+
+    box = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    agent = ActorCritic(Flaky(box, lambda t: np.full(2, t / 4, np.float32)), seed=0, n_envs=2, n_steps=3)
+    with pytest.raises(RuntimeError, match="hiccuped"):
+        agent.learn(40)
+    agent.learn(40)
+    assert agent.episode_lengths and set(agent.episode_lengths) == {4}

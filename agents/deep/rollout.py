@@ -98,7 +98,11 @@ class VectorRunner:
         self.lengths = np.zeros(self.n_envs, np.int64)
 
     def step(self, actions: np.ndarray) -> VectorStep:
-        obs, rewards, terminated, truncated, info = self.venv.step(actions)
+        try:
+            obs, rewards, terminated, truncated, info = self.venv.step(actions)
+        except BaseException:  # an env raised (and the user may learn on): the copies' state is not known
+            self.obs = None  # so every copy starts a new episode, none is recorded across the error
+            raise
         rewards = np.asarray(rewards, np.float64)
         terminated = np.asarray(terminated, bool)
         done = terminated | np.asarray(truncated, bool)
