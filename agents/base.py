@@ -67,19 +67,6 @@ def users_global_streams() -> Iterator[None]:
         np.random.set_state(outside[1])
 
 
-def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
-    """`start` moving linearly to `end` over `duration` steps, then `end`; `duration` 0 means `start`."""
-    if duration <= 0:
-        return start
-    return start + (end - start) * min(1.0, t / duration)
-
-
-def per_state_length(steps: int, per_state: float, n_states: int) -> int:
-    """max(steps, per_state x n_states): a length that grows with the state space (epsilon's decay, the
-    Gibbs temperature's fall, the tabular presets' budget)."""
-    return max(int(steps), round(per_state * n_states))
-
-
 class Agent:
     """Base of every agent: `Agent(env, *, seed=None, **hyperparameters)`.
 
@@ -139,9 +126,16 @@ class Agent:
         raise NotImplementedError
 
     def _take_env(self, env: gym.Env) -> None:
-        """Train on in `env` from a new episode; refused unless its spaces are the agent's (as a load's)."""
+        """Train on in `env` from a new episode; refused unless its spaces are the agent's (as a load's), and
+        then `.env` is the env it trained on again."""
         spaces = {"observation_space": self.observation_space, "action_space": self.action_space}
-        space_json.check_env_fits({k: space_json.space_to_json(v) for k, v in spaces.items()}, env)
+        try:
+            space_json.check_env_fits(
+                {k: space_json.space_to_json(v) for k, v in spaces.items()}, env, "agent's"
+            )
+        except ValueError:
+            self.env = self._stepped_env
+            raise
         self._obs, self._stepped_env = None, env
 
     def _after_learn(self) -> None:
@@ -213,6 +207,9 @@ class Agent:
                     break
             self._after_learn()
             return self
+        except BaseException:  # mid-step (the env's error, a refused observation, Ctrl-C): a new episode next
+            self._obs = None
+            raise
         finally:
             self._elapsed_at_return = _elapsed(self.env)
 

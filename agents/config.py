@@ -173,3 +173,16 @@ def from_save(
         if name in read and read.pop(name) != kept:
             raise ValueError(f"the save at {folder} uses {name}, which this version no longer has")
     return read
+
+
+def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
+    """`start` moving linearly to `end` over `duration` steps, then `end`; `duration` 0 means `start`."""
+    if duration <= 0:
+        return start
+    return start + (end - start) * min(1.0, t / duration)
+
+
+def per_state_length(steps: int, per_state: float, n_states: int) -> int:
+    """max(steps, per_state x n_states): a length that grows with the state space (epsilon's decay, the
+    Gibbs temperature's fall, the tabular presets' budget)."""
+    return max(int(steps), round(per_state * n_states))

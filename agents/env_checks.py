@@ -44,6 +44,8 @@ def observation_check(space: gym.Space) -> Callable[[Any, int], None]:
         low, high = int(space.start), int(space.start + space.n)
 
         def check(obs: Any, step: int) -> None:
+            if type(obs) in (int, np.int64) and low <= obs < high:  # the usual case, first: 0.1 us a step
+                return
             index = isinstance(obs, (int, np.integer)) or (isinstance(obs, np.ndarray) and obs.shape == ())
             if isinstance(obs, bool) or not index or not low <= obs < high:
                 raise ValueError(

@@ -17,7 +17,8 @@ from typing import Any
 import gymnasium as gym
 
 from agents import saving
-from agents.base import Agent, env_id, make_env, per_state_length, read_config
+from agents.base import Agent, env_id, make_env, read_config
+from agents.config import per_state_length
 
 AGENTS: dict[str, str] = {
     "actor-critic": "agents.deep.actor_critic:ActorCritic",

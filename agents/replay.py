@@ -55,6 +55,10 @@ class ReplayBuffer:
         self.size = 0
         """How many transitions the buffer holds (at most capacity)."""
 
+    def keep_obs_as(self, dtype: np.dtype) -> None:
+        """Hold the observations as `dtype` from now on (float32, when an integer Box's env gives floats)."""
+        self.obs, self.next_obs = self.obs.astype(dtype), self.next_obs.astype(dtype)
+
     def __len__(self) -> int:
         return self.size
 
@@ -113,6 +117,8 @@ class ReplayBuffer:
                     f"replay buffer {name} has shape {value.shape} ({value.dtype}), "
                     f"expected {(size, *mine.shape[1:])} ({mine.dtype})"
                 )
+        if self.obs.dtype.kind in "ui" and arrays["obs"].dtype.kind == "f":  # held as floats when saved
+            self.keep_obs_as(self.obs_dtype)
         for name in FIELDS:
             getattr(self, name)[:size] = arrays[name]
         self.size, self.pos = size, pos

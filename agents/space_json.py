@@ -26,13 +26,13 @@ def space_to_json(space: gym.Space) -> dict[str, Any]:
     raise ValueError(f"cannot describe the space {space}: only Discrete and Box are supported")
 
 
-def check_env_fits(saved: dict[str, Any], env: gym.Env) -> None:
+def check_env_fits(saved: dict[str, Any], env: gym.Env, whose: str = "save's") -> None:
     """Both of the env's spaces against `saved`'s "observation_space" and "action_space" (as JSON)."""
     for what in ("observation", "action"):
-        check_space_fits(what, saved[f"{what}_space"], getattr(env, f"{what}_space"))
+        check_space_fits(what, saved[f"{what}_space"], getattr(env, f"{what}_space"), whose)
 
 
-def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space) -> None:
+def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space, whose: str = "save's") -> None:
     """Raise ValueError when the env's `space` is not the one the save was trained on."""
     try:
         current = space_to_json(space)
@@ -45,8 +45,8 @@ def check_space_fits(what: str, saved: dict[str, Any], space: gym.Space) -> None
         if theirs == _describe(saved):  # the short forms hide it: name the first bound that differs
             bound, mine = differ[0], saved[differ[0]]
             i = next(i for i, (a, b) in enumerate(zip(mine, current[bound], strict=True)) if not _same(a, b))
-            theirs += f", whose {bound}[{i}] is {current[bound][i]} where the save's is {mine[i]}"
-        raise ValueError(f"the save's {what} space {_describe(saved)} does not fit the env's {theirs}")
+            theirs += f", whose {bound}[{i}] is {current[bound][i]} where the {whose} is {mine[i]}"
+        raise ValueError(f"the {whose} {what} space {_describe(saved)} does not fit the env's {theirs}")
 
 
 def _same(a: Any, b: Any) -> bool:

@@ -188,8 +188,6 @@ def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbos
         raise UsageError(f"--map is a RobotMaze-v0 map file, not an argument of {env}: --set env.KEY=VALUE")
     if args.grid and args.seeds is None:
         raise UsageError("--grid goes only with --seeds (a sweep): --seeds 0 for one seed")
-    if settings.get("eval_every") == 0 and settings.get("stop_when_solved"):
-        raise UsageError("--stop-when-solved needs evaluations, and --eval-every 0 makes none")
     if args.seeds is not None:
         refuse({"--seed": args.seed}, "cannot be used with --seeds")
         seeds = parse_seeds(args.seeds)
@@ -213,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     sets = [*args.set, *([f"desc_file={args.map}"] if args.map else [])]
     try:
         refuse_repeated_sets(sets)
+        if args.eval_every == 0 and args.stop_when_solved:  # a new run's or a resume's
+            raise UsageError("--stop-when-solved needs evaluations, and --eval-every 0 makes none")
         if args.evaluate is not None:
             result = evaluate_mode(args, sets, verbose)
         else:

@@ -83,7 +83,7 @@ def split_sets(sets: list[str] | dict[str, Any]) -> tuple[dict[str, Any], dict[s
 
 def refuse_repeated_sets(sets: list[str]) -> None:
     """A key given to --set twice (or --map with desc_file=): the last would win without a word."""
-    keys = [_split(item)[0] for item in sets]
+    keys = [{"env.desc": "desc_file"}.get(key, key) for key, _ in map(_split, sets)]  # one map, either way
     twice = next((key for i, key in enumerate(keys) if key in keys[:i]), None)
     if twice is not None:
         also = " (--map is desc_file=PATH)" if twice == "desc_file" else ""

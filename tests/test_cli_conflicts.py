@@ -24,6 +24,7 @@ MAZE = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--timesteps", "1000",
             "--set desc_file is given twice (--map is desc_file=PATH)",
         ),
         (["--set", "gamma=0.9", "--set", "gamma=0.5"], "--set gamma is given twice: give it once"),
+        (["--map", "{A}", "--set", 'env.desc=["S..G"]'], "--set desc_file is given twice"),
         (["--grid", "gamma=0.9,0.5"], "--grid goes only with --seeds (a sweep)"),
         (["--eval-every", "0", "--stop-when-solved"], "--stop-when-solved needs evaluations"),
         (["--seeds", "0-1", "--grid", "gamma=0.9,0.90"], "--grid gamma lists 0.90 twice"),
@@ -54,3 +55,19 @@ def test_a_finished_run_of_a_sweep_is_not_resumed_in_place(tmp_path: Path, capsy
     for folder in ("seed_0", "seed_0/model"):
         assert main(["--resume", str(tmp_path / "sweep" / folder), "--timesteps", "500"]) == 2
         assert "is a finished run of the sweep in" in capsys.readouterr().err
+
+
+def test_a_resume_that_could_never_stop_when_solved_is_refused(tmp_path: Path, capsys) -> None:
+    assert main([*MAZE, "--out", str(tmp_path / "run")]) == 0
+    capsys.readouterr()
+    resume = [
+        "--resume",
+        str(tmp_path / "run"),
+        "--timesteps",
+        "500",
+        "--eval-every",
+        "0",
+        "--stop-when-solved",
+    ]
+    assert main(resume) == 2
+    assert "--stop-when-solved needs evaluations" in capsys.readouterr().err

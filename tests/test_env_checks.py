@@ -162,3 +162,43 @@ def test_actor_critic_starts_new_episodes_after_an_env_raised() -> None:
         agent.learn(40)
     agent.learn(40)
     assert agent.episode_lengths and set(agent.episode_lengths) == {4}
+
+
+def test_after_a_refused_observation_training_goes_on_from_a_new_episode() -> None:
+    """The check raised after env.step, before the agent moved on: a caught error and a second learn() went on
+    from the stale observation, and an episode was recorded a step short, where every episode is 4."""
+    bad = {"left": 1}
+
+    def obs_at(t: int) -> int:
+        if t == 2 and bad["left"]:
+            bad["left"] -= 1
+            return 7
+        return t
+
+    agent = QLearning(Odd(gym.spaces.Discrete(5), obs_at), seed=0)
+    with pytest.raises(ValueError, match="observation 7"):
+        agent.learn(50)
+    agent.learn(50)
+    assert set(agent.episode_lengths) == {4}
+    first = {"reset": True}
+
+    def index_at(t: int) -> int:  # -1 from the very first reset only
+        if t == 0 and first.pop("reset", False):
+            return -1
+        return t % 3
+
+    once = Odd(gym.spaces.Discrete(3), index_at)
+    ac = ActorCritic(once, seed=0, n_envs=2)
+    with pytest.raises(ValueError, match="observation -1"):
+        ac.learn(8)  # the first reset's index is refused, and not acted on at the next learn()
+    ac.learn(40)
+    assert ac.episode_lengths and set(ac.episode_lengths) == {4}
+
+
+def test_an_integer_box_whose_env_gives_floats_keeps_them() -> None:
+    """A wrapper scaling pixels to [0, 1] that keeps the uint8 space: its values are not truncated to 0."""
+    images = gym.spaces.Box(0, 255, (3,), np.uint8)
+    agent = DQN(Odd(images, lambda t: np.array([0.0, 0.5, 0.9])), seed=0, learning_starts=100, buffer_size=64)
+    agent.learn(12)
+    assert agent.replay_buffer.obs.dtype == np.float32
+    assert np.allclose(agent.replay_buffer.obs[:12], [0.0, 0.5, 0.9])

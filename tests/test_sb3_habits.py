@@ -53,9 +53,11 @@ def test_an_env_assigned_to_the_agent_is_the_one_it_trains_on(cls) -> None:
     before = len(agent.episode_returns)
     agent.learn(300)
     assert agent.episode_lengths[before:] and max(agent.episode_lengths[before:]) <= 5
+    trained_on = agent.env
     agent.env = gym.make("MountainCar-v0")
-    with pytest.raises(ValueError, match="does not fit the env's"):
+    with pytest.raises(ValueError, match="the agent's observation space .* does not fit the env's"):
         agent.learn(10)
+    assert agent.env is trained_on  # not left on the refused env, which a save would then record
 
 
 def test_a_load_that_cannot_use_the_bare_env_says_to_pass_the_wrapped_one(tmp_path) -> None:

@@ -17,7 +17,7 @@ from agents import (
     preset,
     preset_timesteps,
 )
-from agents.base import linear_schedule
+from agents.config import linear_schedule
 from agents.tabular.actor_critic import draw, softmax
 from agents.tabular.td_control import expected_value
 

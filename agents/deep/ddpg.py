@@ -24,7 +24,7 @@ import numpy as np
 import tensorflow as tf
 
 from agents import config as cfg
-from agents.base import linear_schedule
+from agents.config import linear_schedule
 from agents.deep import bounds, networks
 from agents.deep.noise import make_noise
 from agents.deep.off_policy import OffPolicyAgent

@@ -19,7 +19,7 @@ import tensorflow as tf
 
 from agents import config as cfg
 from agents import saving
-from agents.base import linear_schedule
+from agents.config import linear_schedule
 from agents.deep import model_files, networks
 from agents.deep.off_policy import OffPolicyAgent
 from agents.env_checks import check_space

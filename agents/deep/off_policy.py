@@ -52,7 +52,7 @@ class OffPolicyAgent(Agent):
         stored = space.dtype if isinstance(space, gym.spaces.Box) and space.dtype.kind in "ui" else None
         self.replay_buffer = ReplayBuffer(
             c.buffer_size, self._obs_shape, self._obs_dtype, action_shape, action_dtype, stored
-        )  # an integer Box (images) is kept as it came: older saves held it as float32, and load as well
+        )  # an integer Box (images) is kept as it came (floats from its env, or an older save: as floats)
         online = {name: getattr(self, builder)() for name, builder in self.networks.items()}
         self._install(online, targets=None, optimizer_arrays=None)
         self._obs: np.ndarray | None = None
@@ -128,7 +128,12 @@ class OffPolicyAgent(Agent):
     # ---- training -------------------------------------------------------------------------------------
     def _checked(self, obs: Any, step: int) -> np.ndarray:
         """The observation as an array; a non-finite one is refused, naming the env step that gave it."""
-        arr = np.asarray(obs, self._obs_dtype)
+        arr = np.asarray(obs)
+        if (
+            arr.dtype.kind not in "ui" and self.replay_buffer.obs.dtype.kind in "ui"
+        ):  # not whole: kept as floats
+            self.replay_buffer.keep_obs_as(self._obs_dtype)
+        arr = arr.astype(self._obs_dtype, copy=False)
         if not np.isfinite(arr).all():
             raise FloatingPointError(f"the env returned a non-finite observation at step {step}")
         return arr

@@ -18,7 +18,8 @@ import numpy as np
 
 from agents import config as cfg
 from agents import saving
-from agents.base import Agent, linear_schedule, per_state_length
+from agents.base import Agent
+from agents.config import linear_schedule, per_state_length
 from agents.replay import ReplayBuffer
 from agents.tabular.common import Tables, visit_step_size
 from agents.tabular.model import MODEL_FILE, EmpiricalModel, read_model, staged_model
