@@ -109,15 +109,16 @@ class ReplayBuffer:
             raise ValueError(
                 f"replay buffer state has size {size}, pos {pos}, which do not fit capacity {self.capacity}"
             )
+        widen = self.obs.dtype.kind in "ui" and arrays["obs"].dtype.kind == "f"  # saved as floats
         for name in FIELDS:
             mine, value = getattr(self, name), arrays[name]
-            older = name in ("obs", "next_obs") and mine.dtype.kind in "ui" and value.dtype.kind == "f"
+            older = widen and name in ("obs", "next_obs")
             if value.shape != (size, *mine.shape[1:]) or (value.dtype.kind != mine.dtype.kind and not older):
                 raise ValueError(
                     f"replay buffer {name} has shape {value.shape} ({value.dtype}), "
                     f"expected {(size, *mine.shape[1:])} ({mine.dtype})"
                 )
-        if self.obs.dtype.kind in "ui" and arrays["obs"].dtype.kind == "f":  # held as floats when saved
+        if widen:  # checked first, changed after: a refused state leaves the buffer as it was
             self.keep_obs_as(self.obs_dtype)
         for name in FIELDS:
             getattr(self, name)[:size] = arrays[name]

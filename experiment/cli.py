@@ -33,12 +33,13 @@ from experiment.inputs import (
     parse_seeds,
     refuse,
     refuse_repeated_sets,
+    registered_id,
     split_sets,
     typed,
 )
 from experiment.jobs import is_finished
 from experiment.playback import evaluate_save
-from experiment.runs import RunSpec, resume_run, start_run
+from experiment.runs import RunSpec, resume_run, run_folder_of, start_run
 
 
 class Parser(argparse.ArgumentParser):
@@ -169,9 +170,8 @@ def resume_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbo
         refuse(flags, "cannot be used with --resume of a sweep: its plan decides it")
         return sweep.resume_sweep(args.resume, verbose=verbose, **_backend(args))
     refuse(_sweep_flags(args), "goes only with a sweep")
-    given = Path(args.resume).resolve()
-    run = given if (given / "run.json").is_file() else given.parent
-    above = next((folder for folder in run.parents if sweep.is_sweep(folder)), None)
+    run = run_folder_of(Path(args.resume).resolve())
+    above = next((folder for folder in run.parents if sweep.is_sweep(folder)), None) if run else None
     if above is not None and is_finished(run):  # its result.json and the sweep's summary would go stale
         raise UsageError(f"{run} is a finished run of the sweep in {above}: copy it out to train it on")
     if args.timesteps is None:
@@ -184,7 +184,7 @@ def resume_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbo
 def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbose: bool) -> dict[str, Any]:
     agent, env = args.agent or "actor-critic", args.env or "CartPole-v1"
     settings = {k: v for k, v in _settings(args).items() if v is not None}
-    if args.map and env.rpartition(":")[2] != "RobotMaze-v0":  # another env's desc is no maze map
+    if args.map and registered_id(env) != "RobotMaze-v0":  # another env's desc is no maze map
         raise UsageError(f"--map is a RobotMaze-v0 map file, not an argument of {env}: --set env.KEY=VALUE")
     if args.grid and args.seeds is None:
         raise UsageError("--grid goes only with --seeds (a sweep): --seeds 0 for one seed")

@@ -49,13 +49,18 @@ def check_env_id(env_id: str) -> None:
         raise UsageError(f"unknown env {env_id!r}{hint}")
 
 
+def registered_id(env_id: str) -> str:
+    """ "module:EnvId" -> "EnvId", the id gym.registry (and a save) knows; a plain id as it is."""
+    return env_id.rpartition(":")[2]
+
+
 def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, **extra: Any) -> gym.Env:
     """gym.make with the id checked first, and a missing optional dependency named with its install line."""
     check_env_id(env_id)
     try:
         return gym.make(env_id, **(env_kwargs or {}), **extra)
     except gym.error.DependencyNotInstalled:
-        if "box2d" in str(gym.spec(env_id.rpartition(":")[2]).entry_point):
+        if "box2d" in str(gym.spec(registered_id(env_id)).entry_point):
             raise UsageError(
                 f'{env_id} needs Box2D: pip install -e ".[box2d]" (or pip install "gymnasium[box2d]")'
             ) from None

@@ -16,7 +16,7 @@ from agents.base import read_config
 from agents.evaluation import evaluate
 from agents.registry import agent_name
 from experiment import runs
-from experiment.inputs import UsageError, make_env, positive_count
+from experiment.inputs import UsageError, make_env, positive_count, registered_id
 
 if TYPE_CHECKING:
     from agents.base import Agent
@@ -84,7 +84,7 @@ def evaluate_save(
         raise UsageError(f"the save at {save} names no env: pass --env")
     if env is None and env_id not in gym.registry:  # a user's own env, registered by a module of theirs
         raise UsageError(f"the save's env {env_id!r} is not registered here: pass --env MODULE:{env_id}")
-    if env_id.rpartition(":")[2] == config.get("env_id"):  # its own (`module:` or not): the saved arguments,
+    if registered_id(env_id) == config.get("env_id"):  # its own (`module:` or not): the saved arguments,
         unsaved = set(config.get("env_kwargs_unsaved") or [])  # a save could not keep them: given now?
         saved = (
             config.get("env_kwargs", {})

@@ -129,10 +129,8 @@ class OffPolicyAgent(Agent):
     def _checked(self, obs: Any, step: int) -> np.ndarray:
         """The observation as an array; a non-finite one is refused, naming the env step that gave it."""
         arr = np.asarray(obs)
-        if (
-            arr.dtype.kind not in "ui" and self.replay_buffer.obs.dtype.kind in "ui"
-        ):  # not whole: kept as floats
-            self.replay_buffer.keep_obs_as(self._obs_dtype)
+        if arr.dtype.kind not in "ui" and self.replay_buffer.obs.dtype.kind in "ui":
+            self.replay_buffer.keep_obs_as(self._obs_dtype)  # an integer Box's env gave floats: kept whole
         arr = arr.astype(self._obs_dtype, copy=False)
         if not np.isfinite(arr).all():
             raise FloatingPointError(f"the env returned a non-finite observation at step {step}")

@@ -83,13 +83,12 @@ class VectorRunner:
         )
 
     def _check_indices(self, obs: np.ndarray) -> None:
-        """Raise (with `self.obs` None: every copy starts anew) on an index out of the Discrete space."""
+        """Raise on an index out of the Discrete space."""
         if self.indices is None:
             return
         values = obs.tolist()  # Python's min and max: 0.9 us for 4 envs, numpy's two reductions 3.4
         if min(values) < self.indices[0] or max(values) >= self.indices[1]:
             bad = next(v for v in values if not self.indices[0] <= v < self.indices[1])
-            self.obs = None
             raise ValueError(
                 f"an env returned observation {bad}: not an index of {self.env.observation_space}"
             )
@@ -105,10 +104,13 @@ class VectorRunner:
 
     def step(self, actions: np.ndarray) -> VectorStep:
         try:
-            obs, rewards, terminated, truncated, info = self.venv.step(actions)
-        except BaseException:  # an env raised (and the user may learn on): the copies' state is not known
-            self.obs = None  # so every copy starts a new episode, none is recorded across the error
+            return self._step(actions)
+        except BaseException:  # an env raised or gave an index out of its space (and the user may learn on):
+            self.obs = None  # the copies' state is not known, so each starts a new episode, none across it
             raise
+
+    def _step(self, actions: np.ndarray) -> VectorStep:
+        obs, rewards, terminated, truncated, info = self.venv.step(actions)
         rewards = np.asarray(rewards, np.float64)
         terminated = np.asarray(terminated, bool)
         done = terminated | np.asarray(truncated, bool)
