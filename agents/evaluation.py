@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import inspect
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -22,7 +23,11 @@ def evaluate(
     seed: int | None = None,
 ) -> list[float]:
     """The undiscounted returns of `n_episodes` episodes; with `seed`, episode i resets with seed + i, and a
-    stochastic policy samples from a stream of that seed (the agent's own is left where it was)."""
+    stochastic policy samples from a stream of that seed (the agent's own is left where it was).
+
+    A Stable-Baselines3 model plays too: `deterministic` goes by keyword (its second parameter is a recurrent
+    state), and its `(action, state)` pair gives the action.
+    """
     env = make_env(env)
     n_episodes = check_count("n_episodes", n_episodes)
     for what in ("observation", "action"):
@@ -34,12 +39,18 @@ def evaluate(
     if own_stream:
         agent.predict_rng = np.random.default_rng(seed)
     returns = []
+    pairs = not isinstance(env.action_space, gym.spaces.Tuple)  # a Tuple space's action is a tuple itself
+    act = agent.predict
+    by_name = _takes_deterministic(act)
     try:
         for i in range(n_episodes):
             obs, _ = env.reset(seed=None if seed is None else seed + i)
             total, done = 0.0, False
             while not done:
-                obs, reward, terminated, truncated, _ = env.step(agent.predict(obs, deterministic))
+                action = act(obs, deterministic=deterministic) if by_name else act(obs, deterministic)
+                if pairs and isinstance(action, tuple) and len(action) == 2:
+                    action = action[0]  # Stable-Baselines3's (action, recurrent state)
+                obs, reward, terminated, truncated, _ = env.step(action)
                 total += float(reward)
                 done = terminated or truncated
             returns.append(total)
@@ -47,6 +58,14 @@ def evaluate(
         if own_stream:
             agent.predict_rng = kept
     return returns
+
+
+def _takes_deterministic(predict: Any) -> bool:
+    """True when `predict` has a parameter named `deterministic` (ours, SB3's); else it goes second."""
+    try:
+        return "deterministic" in inspect.signature(predict).parameters
+    except (TypeError, ValueError):  # a builtin or an object whose signature cannot be read
+        return False
 
 
 def _check_plays(agent: Agent, what: str, mine: gym.Space | None, theirs: gym.Space) -> None:

@@ -87,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     add("--episodes", type=int, metavar="K", help="episodes of the final evaluation (default 20)")
     add("--render", action="store_true", help="with --evaluate: show one episode")
     add("--gif", metavar="PATH", help="with --evaluate: write one episode as an animated GIF")
+    add("--stochastic", action="store_true", help="with --evaluate: sample actions (default: greedy)")
     add("--seeds", metavar="SEEDS", help="many runs: a range 0-4 or a list 1,3,7 (one run folder each)")
     add(
         "--grid", action="append", default=[], metavar="KEY=V1,V2", help="with --seeds: a hyperparameter grid"
@@ -154,6 +155,7 @@ def evaluate_mode(args: argparse.Namespace, sets: list[str], verbose: bool) -> d
         env_kwargs=env_kwargs,
         render=args.render,
         gif=args.gif,
+        deterministic=not args.stochastic,
         verbose=verbose,
     )
 
@@ -216,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.evaluate is not None:
             result = evaluate_mode(args, sets, verbose)
         else:
-            refuse({"--render": args.render or None, "--gif": args.gif}, "goes only with --evaluate DIR")
+            watching = {"--render": args.render or None, "--gif": args.gif}
+            refuse({**watching, "--stochastic": args.stochastic or None}, "goes only with --evaluate DIR")
             mode = resume_mode if args.resume is not None else train_mode
             result = mode(args, sets, progress, verbose)
     except BrokenPipeError:  # stdout's reader left (`| head`): stop quietly, as Unix tools do

@@ -22,21 +22,27 @@ if TYPE_CHECKING:
     from agents.base import Agent
 
 
-def play(agent: Agent, env: Any, seed: int | None, on_frame: Any) -> tuple[float, int]:
-    """One greedy episode, `on_frame(env.render())` after the reset and after every step; (return, length)."""
+def play(
+    agent: Agent, env: Any, seed: int | None, on_frame: Any, deterministic: bool = True
+) -> tuple[float, int]:
+    """One episode (greedy unless told), `on_frame(env.render())` after the reset and after every step;
+    (return, length)."""
     obs, _ = env.reset(seed=seed)
     on_frame(env.render())
     total, length, done = 0.0, 0, False
     while not done:
-        obs, reward, terminated, truncated, _ = env.step(agent.predict(obs, deterministic=True))
+        obs, reward, terminated, truncated, _ = env.step(agent.predict(obs, deterministic=deterministic))
         total, length = total + float(reward), length + 1
         on_frame(env.render())
         done = terminated or truncated
     return total, length
 
 
-def episode_gif(agent: Agent, env: Any, out: str | os.PathLike, *, seed: int | None = None) -> int:
-    """One greedy episode as an animated GIF; `env` must render "rgb_array". Returns the frame count."""
+def episode_gif(
+    agent: Agent, env: Any, out: str | os.PathLike, *, seed: int | None = None, deterministic: bool = True
+) -> int:
+    """One episode (greedy unless told) as an animated GIF; `env` must render "rgb_array". Returns the frame
+    count."""
     from PIL import Image  # pillow comes with matplotlib; imported only for GIFs
 
     if env.render_mode != "rgb_array":
@@ -44,7 +50,7 @@ def episode_gif(agent: Agent, env: Any, out: str | os.PathLike, *, seed: int | N
             f"episode_gif needs an env made with render_mode='rgb_array', not {env.render_mode!r}"
         )
     frames: list[Any] = []
-    play(agent, env, seed, frames.append)
+    play(agent, env, seed, frames.append, deterministic)
     fps = env.metadata.get("render_fps") or 30
     images = [Image.fromarray(np.asarray(frame, np.uint8)) for frame in frames]
     Path(out).parent.mkdir(parents=True, exist_ok=True)
@@ -72,9 +78,11 @@ def evaluate_save(
     env_kwargs: dict[str, Any] | None = None,
     render: bool = False,
     gif: str | os.PathLike | None = None,
+    deterministic: bool = True,
     verbose: bool = True,
 ) -> dict[str, Any]:
-    """Greedy episodes of a save (on its own env, or on `env`): a table of returns; one shown or recorded."""
+    """Episodes of a save (on its own env, or on `env`), greedy unless `deterministic` is False (rl-zoo3's
+    --stochastic; the actions sampled from a stream of `seed`): a table of returns; one shown or recorded."""
     positive_count("--episodes", episodes)
     save = saving.resolve_save(folder)
     config = read_config(save)
@@ -97,22 +105,26 @@ def evaluate_save(
     run = {**runs.read_run(save), "agent": agent_name(agent), "env": env_id, "seed": agent.seed}
     seed = runs.FINAL_SEED if seed is None else seed
     if render:
-        show_episode(agent, env_id, kwargs, seed)
+        show_episode(agent, env_id, kwargs, seed, deterministic)
     if gif is not None:
-        frames = episode_gif(agent, make_env(env_id, kwargs, render_mode="rgb_array"), gif, seed=seed)
+        gif_env = make_env(env_id, kwargs, render_mode="rgb_array")
+        frames = episode_gif(agent, gif_env, gif, seed=seed, deterministic=deterministic)
         if verbose:
             print(f"wrote {gif} ({frames} frames)")
-    returns = evaluate(agent, eval_env, episodes, seed=seed)
-    result = runs.report(agent, run, save, returns, eval_env)
+    returns = evaluate(agent, eval_env, episodes, deterministic, seed=seed)
+    result = {**runs.report(agent, run, save, returns, eval_env), "deterministic": deterministic}
     if verbose:
-        print(f"{type(agent).__name__} from {save} ({agent.num_timesteps} steps) on {env_id}")
+        actions = "" if deterministic else ", actions sampled"
+        print(f"{type(agent).__name__} from {save} ({agent.num_timesteps} steps) on {env_id}{actions}")
         print(" episode      return")
         print("\n".join(f"{i:8d} {r:11.2f}" for i, r in enumerate(returns, 1)))
         print(runs.summary_line(result))
     return result
 
 
-def show_episode(agent: Agent, env_id: str, kwargs: dict[str, Any], seed: int) -> None:
+def show_episode(
+    agent: Agent, env_id: str, kwargs: dict[str, Any], seed: int, deterministic: bool = True
+) -> None:
     """ANSI frames in the terminal where the env has them, else a window where a display allows."""
     modes = make_env(env_id, kwargs).metadata.get("render_modes", [])
     tty = sys.stdout.isatty()
@@ -127,6 +139,6 @@ def show_episode(agent: Agent, env_id: str, kwargs: dict[str, Any], seed: int) -
         env, on_frame = make_env(env_id, kwargs, render_mode="human"), lambda _frame: None
     else:
         raise UsageError(f"cannot show {env_id}: it has no ansi mode and no display is set; try --gif PATH")
-    total, length = play(agent, env, seed, on_frame)
+    total, length = play(agent, env, seed, on_frame, deterministic)
     env.close()
     print(f"shown episode: return {total:.2f} in {length} steps")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 from agents import DQN, ActorCritic, QLearning, evaluate
 
@@ -36,3 +37,36 @@ def test_evaluating_on_the_training_env_starts_a_new_training_episode():
     maze = QLearning("RobotMaze-v0", seed=0).learn(5)  # a tabular agent too
     evaluate(maze, maze.env, 1)
     assert maze._obs is None
+
+
+class _SB3Signature:
+    """A policy with Stable-Baselines3's predict(observation, state, episode_start, deterministic) that
+    pushes right when greedy and left otherwise: passed positionally, True would land on `state`."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False) -> tuple:
+        return np.array(1 if deterministic else 0), state
+
+
+def test_a_stable_baselines3_model_is_evaluated_greedily_on_its_action():
+    """`evaluate(sb3_model, ...)` failed on SB3's (action, state) pair, and acted stochastically."""
+    pushing_right = evaluate(_SB3Signature(), "CartPole-v1", 2, seed=0)
+    env = gym.make("CartPole-v1")
+    expected = []
+    for i in range(2):
+        env.reset(seed=i)
+        total, done = 0.0, False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(1)
+            total, done = total + float(reward), terminated or truncated
+        expected.append(total)
+    assert pushing_right == expected
+
+
+def test_a_real_stable_baselines3_model_plays():
+    sb3 = pytest.importorskip("stable_baselines3")  # installed with the bench extra, not in CI
+    model = sb3.A2C("MlpPolicy", "CartPole-v1", seed=0, device="cpu")
+    returns = evaluate(model, "CartPole-v1", 2, seed=0)
+    assert len(returns) == 2 and all(r >= 8 for r in returns)

@@ -1,0 +1,35 @@
+"""train.py --evaluate --stochastic (rl-zoo3's enjoy.py flag): sampled actions, seeded, said in the result."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from experiment.cli import main
+
+TRAIN = ["--agent", "tabular-actor-critic", "--env", "RobotMaze-v0", "--timesteps", "3000", "--no-progress"]
+
+
+def _evaluate(capsys, *args: str) -> dict:
+    assert main(["--evaluate", *args, "--episodes", "5", "--json"]) == 0
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_a_stochastic_evaluation_samples_and_repeats_with_its_seed(tmp_path: Path, capsys) -> None:
+    assert main([*TRAIN, "--out", str(tmp_path / "run")]) == 0  # a short run: its Gibbs policy is still soft
+    capsys.readouterr()
+    run = str(tmp_path / "run")
+    greedy = _evaluate(capsys, run)
+    sampled = _evaluate(capsys, run, "--stochastic", "--seed", "3")
+    assert greedy["deterministic"] is True and sampled["deterministic"] is False
+    assert len(set(greedy["returns"])) == 1  # one map, one greedy route
+    assert sampled["returns"] != greedy["returns"]
+    assert _evaluate(capsys, run, "--stochastic", "--seed", "3")["returns"] == sampled["returns"]
+    assert _evaluate(capsys, run, "--stochastic", "--seed", "4")["returns"] != sampled["returns"]
+
+
+def test_stochastic_goes_only_with_evaluate(tmp_path: Path, capsys) -> None:
+    assert main([*TRAIN, "--stochastic", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["train.py: error: --stochastic goes only with --evaluate DIR"]
+    assert not (tmp_path / "run").exists()
