@@ -257,15 +257,19 @@ def test_scale_observations_refuses_unbounded_and_discrete_observations():
 
 def test_a_soft_target_moves_every_interval_trained_or_not():
     """SB3's DQN: polyak_update every target_update_interval env steps. A copy of an unchanged network is
-    skipped (it changes nothing), a soft step is not: the gap to the online network halves at tau 0.5."""
-    agent = DQN("CartPole-v1", seed=0, tau=0.5, target_update_interval=1, train_freq=4, learning_starts=16)
-    agent.learn(20)  # trained at step 20; steps 21-23 do not train
-
-    def gap() -> float:
-        online, target = agent.q_network.weights, agent.target_q_network.weights
-        return max(float(np.abs(o.numpy() - t.numpy()).max()) for o, t in zip(online, target, strict=True))
-
-    before = gap()
-    assert before > 0
-    agent.learn(1)
-    assert gap() == pytest.approx(before / 2, rel=1e-5)
+    skipped (it changes nothing), a soft step is not: the target moves tau of the way to the online network,
+    weight by weight (the largest gap's ratio, this test's first form, was 5e-5 off on other seeds: float32's
+    own rounding, so it passed on seed 0 by luck). tau 0.25 also tells tau from 1 - tau.
+    """
+    for seed in (0, 900, 901):
+        settings = {"tau": 0.25, "target_update_interval": 1, "train_freq": 4, "learning_starts": 16}
+        agent = DQN("CartPole-v1", seed=seed, **settings)
+        agent.learn(20)  # trained at step 20; steps 21-23 do not train
+        online = [w.numpy() for w in agent.q_network.weights]
+        target = [w.numpy() for w in agent.target_q_network.weights]
+        assert any(not np.array_equal(o, t) for o, t in zip(online, target, strict=True))
+        agent.learn(1)
+        for o, now in zip(online, agent.q_network.weights, strict=True):
+            np.testing.assert_array_equal(now.numpy(), o)  # step 21 does not train
+        for o, t, moved in zip(online, target, agent.target_q_network.weights, strict=True):
+            np.testing.assert_allclose(moved.numpy(), 0.25 * o + 0.75 * t, rtol=1e-6, atol=1e-7)

@@ -190,8 +190,8 @@ class ActorCritic(Agent):
         critic_grads = critic_tape.gradient(critic_loss, self.critic.trainable_variables)
 
         if c.normalize_advantages:
-            mean, variance = tf.nn.moments(advantages, axes=[0])
-            advantages = (advantages - mean) / (tf.sqrt(variance) + 1e-8)
+            mean, variance = tf.nn.moments(advantages, axes=[0])  # x n / (n - 1): SB3's unbiased std
+            advantages = (advantages - mean) / (tf.sqrt(variance * (1 + 1 / (grid[0] * grid[1] - 1))) + 1e-8)
         with tf.GradientTape() as actor_tape:
             if c.use_sde:  # the noise's scale follows f(s), held constant (SB3's learn_features=False)
                 features, out = self._actor_with_features(flat_obs, training=True)

@@ -51,7 +51,7 @@ class ActorCriticConfig:
     critic_loss: Literal["mse", "huber"] = "mse"
     """The critic's loss of delta: squared error / 2, or Huber (delta 1)."""
     normalize_advantages: bool = False
-    """Standardise the advantages of each update before the actor uses them."""
+    """Standardise the advantages of each update before the actor uses them (mean 0, SB3's unbiased std)."""
     normalize_observations: bool = False
     """Box observations are normalised inside both models by running mean and variance, clipped to +-10."""
     normalize_rewards: bool = False
