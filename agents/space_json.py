@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -67,8 +68,18 @@ def space_json_ok(desc: Any) -> bool:
     if desc["type"] == "Discrete":
         return all(isinstance(desc.get(k), int) for k in ("n", "start"))
     if desc["type"] == "Box":
-        return isinstance(desc.get("shape"), list) and all(isinstance(d, int) for d in desc["shape"])
+        shape = desc.get("shape")
+        if not (isinstance(shape, list) and all(isinstance(d, int) and d >= 0 for d in shape)):
+            return False
+        return all(_bounds_ok(desc.get(k), math.prod(shape)) for k in ("low", "high"))
     return True
+
+
+def _bounds_ok(values: Any, size: int) -> bool:
+    """A Box bound as `space_to_json` writes it: one number (or "inf", "-inf") per element of the shape."""
+    if not isinstance(values, list) or len(values) != size:
+        return False
+    return all(v in ("inf", "-inf") or type(v) in (int, float) for v in values)  # a bool is no bound
 
 
 def _describe(desc: dict[str, Any]) -> str:
