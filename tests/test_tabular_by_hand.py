@@ -74,19 +74,26 @@ def test_sarsa_takes_the_next_action_its_update_bootstrapped_from() -> None:
         assert env.actions[1] == round(bootstrapped), seed
 
 
+def _one_episode_right(seed: int, gamma: float, critic_learning_rate: float) -> TabularActorCritic:
+    """The actor-critic on "S.G" with right certain (preferences +-30), lambda 0.5, after its first episode:
+    right, right, -1 + 100."""
+    agent = TabularActorCritic(
+        gym.make("RobotMaze-v0", desc=["S.G"]), seed=seed, trace_decay=0.5, gamma=gamma,
+        actor_learning_rate=0.1, critic_learning_rate=critic_learning_rate,
+    )  # fmt: skip
+    agent.preferences[:] = [-30.0, 30.0, -30.0, -30.0]
+    agent.learn(2)
+    assert agent.episode_returns == [99.0]
+    return agent
+
+
 def test_actor_traces_start_at_zero_in_every_episode() -> None:
     """Catches eligibility traces carried over from the previous episode (the reset at an episode's start).
 
     "S.G", right certain (preferences +-30), lambda 0.5. Episode 1 visits cells 0 and 1; episode 2's first
     step is in cell 0, so nothing of cell 1 may change then: a leftover trace of (1, right) would move it.
     """
-    agent = TabularActorCritic(
-        gym.make("RobotMaze-v0", desc=["S.G"]), seed=902, trace_decay=0.5, gamma=0.9,
-        actor_learning_rate=0.1, critic_learning_rate=0.1,
-    )  # fmt: skip
-    agent.preferences[:] = [-30.0, 30.0, -30.0, -30.0]
-    agent.learn(2)
-    assert agent.episode_returns == [99.0]  # right, right: -1 + 100
+    agent = _one_episode_right(seed=902, gamma=0.9, critic_learning_rate=0.1)
     p1, v1 = agent.preferences[1].copy(), float(agent.values[1])
     agent.learn(1)  # episode 2, first step: cell 0 to cell 1, delta = -1 + 0.9 V(1) - V(0) != 0
     assert agent.preferences[0, RIGHT] != 30.0
@@ -101,13 +108,7 @@ def test_traces_decay_by_gamma_times_lambda() -> None:
     V(0) = -0.5. Step 2 (cell 1 -> goal, r 100, terminal): delta 100; the trace of cell 0 is
     gamma lambda alpha = 0.125, so V(0) = -0.5 + 12.5 = 12 (lambda alone: 0.25, V(0) = 24.5).
     """
-    agent = TabularActorCritic(
-        gym.make("RobotMaze-v0", desc=["S.G"]), seed=903, trace_decay=0.5, gamma=0.5,
-        actor_learning_rate=0.1, critic_learning_rate=0.5,
-    )  # fmt: skip
-    agent.preferences[:] = [-30.0, 30.0, -30.0, -30.0]
-    agent.learn(2)
-    assert agent.episode_returns == [99.0]
+    agent = _one_episode_right(seed=903, gamma=0.5, critic_learning_rate=0.5)
     assert agent.values[0] == pytest.approx(12.0)
     assert agent.values[1] == pytest.approx(50.0)
 
