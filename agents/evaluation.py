@@ -26,7 +26,8 @@ def evaluate(
     stochastic policy samples from a stream of that seed (the agent's own is left where it was).
 
     A Stable-Baselines3 model plays too: `deterministic` goes by keyword (its second parameter is a recurrent
-    state), and its `(action, state)` pair gives the action.
+    state), and of its `(action, state)` pair the action is played; a recurrent model (a state that is not
+    None) is refused, since its state is not carried here. Its sampling is torch's: `seed` does not reach it.
     """
     env = make_env(env)
     n_episodes = check_count("n_episodes", n_episodes)
@@ -39,7 +40,6 @@ def evaluate(
     if own_stream:
         agent.predict_rng = np.random.default_rng(seed)
     returns = []
-    pairs = not isinstance(env.action_space, gym.spaces.Tuple)  # a Tuple space's action is a tuple itself
     act = agent.predict
     by_name = _takes_deterministic(act)
     try:
@@ -48,8 +48,8 @@ def evaluate(
             total, done = 0.0, False
             while not done:
                 action = act(obs, deterministic=deterministic) if by_name else act(obs, deterministic)
-                if pairs and isinstance(action, tuple) and len(action) == 2:
-                    action = action[0]  # Stable-Baselines3's (action, recurrent state)
+                if isinstance(action, tuple):
+                    action = _action_of(action, env.action_space)
                 obs, reward, terminated, truncated, _ = env.step(action)
                 total += float(reward)
                 done = terminated or truncated
@@ -61,10 +61,32 @@ def evaluate(
 
 
 def _takes_deterministic(predict: Any) -> bool:
-    """True when `predict` has a parameter named `deterministic` (ours, SB3's); else it goes second."""
+    """True when `predict` has a parameter named `deterministic` (ours, SB3's) or takes any keyword (a proxy
+    forwarding to SB3's); else it goes second."""
     try:
-        return "deterministic" in inspect.signature(predict).parameters
+        parameters = inspect.signature(predict).parameters.values()
     except (TypeError, ValueError):  # a builtin or an object whose signature cannot be read
+        return False
+    return any(p.name == "deterministic" or p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters)
+
+
+def _action_of(returned: tuple, space: gym.Space) -> Any:
+    """The action in what predict returned: SB3's `(action, state)` gives its first item, where the pair is
+    no action of `space` itself (a Box(2,) action may come as a tuple of two numbers)."""
+    if len(returned) != 2 or _holds(space, returned) or not _holds(space, returned[0]):
+        return returned
+    if returned[1] is not None:
+        raise ValueError(
+            "evaluate plays memoryless policies: this predict returned a recurrent state, which would be lost"
+            " between steps (use Stable-Baselines3's evaluate_policy for a recurrent model)"
+        )
+    return returned[0]
+
+
+def _holds(space: gym.Space, action: Any) -> bool:
+    try:
+        return bool(space.contains(action))
+    except (TypeError, ValueError):  # a pair with None inside is no array of the space
         return False
 
 

@@ -308,8 +308,9 @@ def check_config_fields(folder: Path, config: dict[str, Any]) -> None:
     if not isinstance(config.get("env_wrappers", []), list):
         raise bad("env_wrappers", "a list")
     for name in ("observation_space", "action_space"):
-        if not space_json.space_json_ok(config[name]):
-            raise bad(name, "a saved Box or Discrete space")
+        problem = space_json.space_json_problem(config[name])
+        if problem is not None:
+            raise ValueError(f"{folder}/config.json: {name} {problem}")
     for name in ("rng", "predict_rng"):
         try:
             np.random.default_rng().bit_generator.state = config.get(name)

@@ -61,25 +61,26 @@ def _same(a: Any, b: Any) -> bool:
     return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-6, atol=0.0))
 
 
-def space_json_ok(desc: Any) -> bool:
-    """Whether `desc` is what `space_to_json` writes for a Discrete or Box space (or a bare other type)."""
+def space_json_problem(desc: Any) -> str | None:
+    """What keeps `desc` from being what `space_to_json` writes for a Discrete or Box space (or a bare other
+    type), in a few words; None when nothing does."""
     if not isinstance(desc, dict) or not isinstance(desc.get("type"), str):
-        return False
-    if desc["type"] == "Discrete":
-        return all(isinstance(desc.get(k), int) for k in ("n", "start"))
-    if desc["type"] == "Box":
-        shape = desc.get("shape")
-        if not (isinstance(shape, list) and all(isinstance(d, int) and d >= 0 for d in shape)):
-            return False
-        return all(_bounds_ok(desc.get(k), math.prod(shape)) for k in ("low", "high"))
-    return True
-
-
-def _bounds_ok(values: Any, size: int) -> bool:
-    """A Box bound as `space_to_json` writes it: one number (or "inf", "-inf") per element of the shape."""
-    if not isinstance(values, list) or len(values) != size:
-        return False
-    return all(v in ("inf", "-inf") or type(v) in (int, float) for v in values)  # a bool is no bound
+        return "is not a saved space (an object with a type)"
+    if desc["type"] == "Discrete" and not all(isinstance(desc.get(k), int) for k in ("n", "start")):
+        return "is a Discrete space without integer n and start"
+    if desc["type"] != "Box":
+        return None
+    shape = desc.get("shape")
+    if not (isinstance(shape, list) and all(isinstance(d, int) and d >= 0 for d in shape)):
+        return "is a Box space without a shape of non-negative integers"
+    for bound in ("low", "high"):
+        values = desc.get(bound)
+        if not isinstance(values, list) or len(values) != math.prod(shape):
+            count = f"{len(values)} values" if isinstance(values, list) else "no list"
+            return f"is a Box of shape {shape} whose {bound} has {count}, not {math.prod(shape)}"
+        if not all(v in ("inf", "-inf") or type(v) in (int, float) for v in values):  # a bool is no bound
+            return f"is a Box whose {bound} holds something other than numbers, 'inf' and '-inf'"
+    return None
 
 
 def _describe(desc: dict[str, Any]) -> str:

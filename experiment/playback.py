@@ -1,4 +1,5 @@
-"""Watching a trained agent: one greedy episode frame by frame, in the terminal, a window or a GIF."""
+"""Watching a trained agent: one episode (greedy unless asked) frame by frame, in the terminal, a window or a
+GIF."""
 
 from __future__ import annotations
 

@@ -109,3 +109,14 @@ def test_a2c_losses_equal_the_formulas_on_the_rollout(box: bool, normalize: bool
     assert metrics["entropy"] == pytest.approx(entropy, rel=1e-5)
     assert metrics["critic_loss"] == pytest.approx(critic_loss, rel=1e-4)
     assert metrics["actor_loss"] == pytest.approx(actor_loss, rel=1e-4, abs=1e-6)
+
+
+def test_one_row_of_advantages_is_left_as_it_is() -> None:
+    """The unbiased std of one row divides by zero (a ZeroDivisionError at tracing); SB3 does not normalise a
+    single advantage, and neither do we: the same seed learns the same with the option on or off."""
+    agents = [
+        ActorCritic("CartPole-v1", seed=909, n_envs=1, n_steps=1, normalize_advantages=flag).learn(5)
+        for flag in (True, False)
+    ]
+    for a, b in zip(agents[0].actor.weights, agents[1].actor.weights, strict=True):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())

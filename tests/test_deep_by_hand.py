@@ -168,8 +168,10 @@ def test_dqn_explores_with_probability_epsilon(epsilon: float, low: float, high:
     hp = dict(hidden=(8,), learning_starts=10**6, epsilon_start=epsilon, epsilon_end=epsilon)
     agent = DQN("CartPole-v1", seed=908, **hp).learn(200)  # no update: the greedy action is fixed
     buf = agent.replay_buffer
+    q = np.sort(agent.q_network(buf.obs[:200]).numpy(), axis=1)
+    clear = q[:, -1] - q[:, -2] > 1e-5  # a near-tie may fall either way between numpy's path and Keras'
     greedy = np.argmax(agent.q_network(buf.obs[:200]).numpy(), axis=1)
-    differs = float(np.mean(buf.actions[:200] != greedy))
+    differs = float(np.mean((buf.actions[:200] != greedy)[clear]))
     assert low <= differs <= high, differs  # epsilon 1: uniform over 2 actions differs half the time
 
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -65,8 +68,40 @@ def test_a_stable_baselines3_model_is_evaluated_greedily_on_its_action():
     assert pushing_right == expected
 
 
-def test_a_real_stable_baselines3_model_plays():
+def test_a_real_stable_baselines3_model_plays_its_greedy_action() -> None:
     sb3 = pytest.importorskip("stable_baselines3")  # installed with the bench extra, not in CI
     model = sb3.A2C("MlpPolicy", "CartPole-v1", seed=0, device="cpu")
-    returns = evaluate(model, "CartPole-v1", 2, seed=0)
-    assert len(returns) == 2 and all(r >= 8 for r in returns)
+    env, expected = gym.make("CartPole-v1"), []
+    for i in range(2):
+        obs, _ = env.reset(seed=i)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(model.predict(obs, deterministic=True)[0])
+            total, done = total + float(reward), terminated or truncated
+        expected.append(total)
+    assert evaluate(model, "CartPole-v1", 2, seed=0) == expected
+
+
+class _Policy:
+    """A user's policy object: the env's spaces, which evaluate checks, and a predict of its own shape."""
+
+    def __init__(self, env: gym.Env, predict: Callable[..., Any]) -> None:
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+        self.predict = predict
+
+
+def test_a_predict_is_called_as_it_can_be_and_what_it_returns_is_played() -> None:
+    """A tuple that is an action of the space is played whole (it was cut to its first number); `**kwargs` and
+    a positional second parameter both get `deterministic`; a recurrent state is refused, not dropped."""
+    lander = gym.make("LunarLanderContinuous-v3")  # Box(2,) actions: (0.5, -0.5) is one
+    as_tuple = evaluate(_Policy(lander, lambda obs, greedy: (0.5, -0.5)), lander, 1, seed=0)
+    array = np.array([0.5, -0.5], np.float32)
+    as_array = evaluate(_Policy(lander, lambda obs, greedy: array), lander, 1, seed=0)
+    assert as_tuple == as_array
+    seen: list[Any] = []
+    forwarding = _Policy(lander, lambda obs, **kwargs: seen.append(kwargs) or (np.zeros(2, np.float32), None))
+    evaluate(forwarding, lander, 1, seed=0)
+    assert seen[0] == {"deterministic": True}
+    recurrent = _Policy(lander, lambda obs, deterministic: (np.zeros(2, np.float32), np.zeros(4)))
+    with pytest.raises(ValueError, match="recurrent state"):
+        evaluate(recurrent, lander, 1, seed=0)

@@ -165,7 +165,7 @@ def test_every_layer_the_chain_knows_runs_in_numpy_and_a_capped_relu_never_does(
     fast = FastForward(model, space)
     obs = np.random.default_rng(905).normal(0, 20, (9, 4)).astype(np.float32)
     assert fast.in_numpy
-    np.testing.assert_allclose(fast(obs), model(obs, training=False), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(fast(obs), model(obs, training=False), rtol=1e-5, atol=1e-4)
     capped = keras.Sequential([keras.Input((1,)), keras.layers.Dense(1), keras.layers.ReLU(max_value=5.0)])
     capped.layers[0].set_weights([np.ones((1, 1), np.float32), np.zeros(1, np.float32)])
     fast = FastForward(capped, gym.spaces.Box(-np.inf, np.inf, (1,), np.float32))

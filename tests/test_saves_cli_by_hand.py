@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -264,7 +265,11 @@ def test_an_error_of_several_lines_is_printed_as_one(tmp_path: Path, monkeypatch
     (tmp_path / "loud_env_by_hand.py").write_text(LOUD_ENV)
     monkeypatch.syspath_prepend(str(tmp_path))
     args = ["--agent", "q-learning", "--env", "loud_env_by_hand:LoudMultiline-v0", "--timesteps", "10"]
-    assert main([*args, "--no-progress", "--out", str(tmp_path / "out")]) == 2
+    try:
+        assert main([*args, "--no-progress", "--out", str(tmp_path / "out")]) == 2
+    finally:  # later tests in this worker see neither the id nor the module
+        gym.registry.pop("LoudMultiline-v0", None)
+        sys.modules.pop("loud_env_by_hand", None)
     said = "train.py: error: this env needs a licence file: put it in ~/.loud/licence\n"
     assert capsys.readouterr().err == said
 
@@ -279,5 +284,6 @@ def test_a_box_bound_shorter_than_its_shape_is_refused_naming_the_field(tmp_path
     config = json.loads((tmp_path / "save" / "config.json").read_text())
     config["observation_space"]["low"] = config["observation_space"]["low"][:3]
     (tmp_path / "save" / "config.json").write_text(json.dumps(config))
-    with pytest.raises(ValueError, match="observation_space"):
+    says = r"config.json: observation_space is a Box of shape \[4\] whose low has 3 values, not 4"
+    with pytest.raises(ValueError, match=says):
         ActorCritic.load(tmp_path / "save")

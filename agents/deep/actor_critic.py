@@ -189,8 +189,8 @@ class ActorCritic(Agent):
             critic_loss = tf.reduce_mean(per_step) + networks.penalty(self.critic)
         critic_grads = critic_tape.gradient(critic_loss, self.critic.trainable_variables)
 
-        if c.normalize_advantages:
-            mean, variance = tf.nn.moments(advantages, axes=[0])  # x n / (n - 1): SB3's unbiased std
+        if c.normalize_advantages and grid[0] * grid[1] > 1:  # SB3: not for one row; its std is unbiased
+            mean, variance = tf.nn.moments(advantages, axes=[0])
             advantages = (advantages - mean) / (tf.sqrt(variance * (1 + 1 / (grid[0] * grid[1] - 1))) + 1e-8)
         with tf.GradientTape() as actor_tape:
             if c.use_sde:  # the noise's scale follows f(s), held constant (SB3's learn_features=False)
