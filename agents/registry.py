@@ -141,8 +141,9 @@ def make_agent(name: str, env: gym.Env | str, *, seed: int | None = None, **over
 def load_agent(path: str | os.PathLike, env: gym.Env | str | None = None) -> Agent:
     """Load any save, picking the class it names (built-in classes, or subclasses already imported)."""
     folder = saving.resolve_save(path)
+    config = read_config(folder)  # its errors name the file already
     try:
-        cls = class_of_save(read_config(folder)["class"])
+        cls = class_of_save(config["class"])
     except ValueError as e:
         raise ValueError(f"{folder}/config.json: {e}") from None
     return cls.load(folder, env=env)

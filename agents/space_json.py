@@ -63,23 +63,23 @@ def _same(a: Any, b: Any) -> bool:
 
 def space_json_problem(desc: Any) -> str | None:
     """What keeps `desc` from being what `space_to_json` writes for a Discrete or Box space (or a bare other
-    type), in a few words; None when nothing does."""
+    type), as "is not a saved ... space: why"; None when nothing does."""
     if not isinstance(desc, dict) or not isinstance(desc.get("type"), str):
-        return "is not a saved space (an object with a type)"
+        return "is not a saved Box or Discrete space: no object with a type"
     if desc["type"] == "Discrete" and not all(isinstance(desc.get(k), int) for k in ("n", "start")):
-        return "is a Discrete space without integer n and start"
+        return "is not a saved Discrete space: n and start must be integers"
     if desc["type"] != "Box":
         return None
-    shape = desc.get("shape")
+    shape, box = desc.get("shape"), "is not a saved Box space:"
     if not (isinstance(shape, list) and all(isinstance(d, int) and d >= 0 for d in shape)):
-        return "is a Box space without a shape of non-negative integers"
+        return f"{box} its shape must be a list of non-negative integers"
     for bound in ("low", "high"):
-        values = desc.get(bound)
-        if not isinstance(values, list) or len(values) != math.prod(shape):
+        values, size = desc.get(bound), math.prod(shape)
+        if not isinstance(values, list) or len(values) != size:
             count = f"{len(values)} values" if isinstance(values, list) else "no list"
-            return f"is a Box of shape {shape} whose {bound} has {count}, not {math.prod(shape)}"
+            return f"{box} its shape is {shape}, and its {bound} has {count}, not {size}"
         if not all(v in ("inf", "-inf") or type(v) in (int, float) for v in values):  # a bool is no bound
-            return f"is a Box whose {bound} holds something other than numbers, 'inf' and '-inf'"
+            return f"{box} its {bound} holds something other than numbers, 'inf' and '-inf'"
     return None
 
 

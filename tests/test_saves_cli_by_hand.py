@@ -284,6 +284,9 @@ def test_a_box_bound_shorter_than_its_shape_is_refused_naming_the_field(tmp_path
     config = json.loads((tmp_path / "save" / "config.json").read_text())
     config["observation_space"]["low"] = config["observation_space"]["low"][:3]
     (tmp_path / "save" / "config.json").write_text(json.dumps(config))
-    says = r"config.json: observation_space is a Box of shape \[4\] whose low has 3 values, not 4"
+    says = r"config.json: observation_space is not a saved Box space: its shape is \[4\], and its low has 3"
     with pytest.raises(ValueError, match=says):
         ActorCritic.load(tmp_path / "save")
+    with pytest.raises(ValueError, match=says) as refused:  # load_agent named the file twice
+        load_agent(tmp_path / "save")
+    assert str(refused.value).count("config.json") == 1
