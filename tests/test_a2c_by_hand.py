@@ -71,13 +71,15 @@ def log_softmax(logits: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("box", [False, True], ids=["softmax", "gaussian"])
 @pytest.mark.parametrize("normalize", [False, True], ids=["raw-advantages", "normalized-advantages"])
-def test_a2c_losses_equal_the_formulas_on_the_rollout(box: bool, normalize: bool) -> None:
-    """Catches entropy's sign, terminated/done swapped in GAE, lambda or gamma lost, a wrong critic target,
-    advantage normalisation wrong, and a Gaussian log-probability or entropy missing a term."""
+@pytest.mark.parametrize("loss", ["mse", "huber"])
+def test_a2c_losses_equal_the_formulas_on_the_rollout(box: bool, normalize: bool, loss: str) -> None:
+    """Catches entropy's sign, terminated/done swapped in GAE, lambda or gamma lost, a wrong critic target
+    or Huber loss, advantage normalisation wrong, and a Gaussian log-probability or entropy missing a term."""
     space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32) if box else gym.spaces.Discrete(2)
     gamma, lam, coef, n_envs, n_steps = 0.9, 0.7, 0.3, 2, 8
     hp = dict(hidden=(8,), n_envs=n_envs, n_steps=n_steps, gamma=gamma, gae_lambda=lam, entropy_coef=coef)
-    hp.update(normalize_advantages=normalize, log_std_init=-0.4)
+    hp.update(normalize_advantages=normalize, log_std_init=-0.4, critic_loss=loss)
+    hp.update(reward_scale=0.4 if loss == "huber" else 1.0)  # errors on both sides of Huber's 1
     agent = ActorCritic(Counter(space), seed=911 + 2 * box + normalize, **hp)
     agent.learn(n_envs * (n_steps - 1))  # every row of the rollout but the last: no update yet
     actor, critic = frozen(agent.actor), frozen(agent.critic)
@@ -92,7 +94,10 @@ def test_a2c_losses_equal_the_formulas_on_the_rollout(box: bool, normalize: bool
     values, next_values = value(r.obs), value(r.next_obs)
     rewards, terminated, done = (x.astype(np.float64) for x in (r.rewards, r.terminated, r.done))
     advantages = gae(rewards, values, next_values, terminated, done, gamma, lam).ravel()
-    critic_loss = np.mean(0.5 * advantages**2)  # the target is A + V(s): its error from V(s) is A
+    error = np.abs(advantages)  # the target is A + V(s): its error from V(s) is A
+    squares = 0.5 * error**2
+    critic_loss = np.mean(squares if loss == "mse" else np.where(error < 1, squares, error - 0.5))
+    assert loss == "mse" or ((error < 1).any() and (error > 1).any())  # both of Huber's pieces
     if normalize:
         advantages = (advantages - advantages.mean()) / (advantages.std(ddof=1) + 1e-8)  # SB3's
     out = actor(r.obs.reshape(-1, 2)).numpy().astype(np.float64)

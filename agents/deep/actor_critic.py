@@ -182,10 +182,9 @@ class ActorCritic(Agent):
             advantages = tf.reshape(advantages, [-1])
             returns = advantages + tf.stop_gradient(value)
             error = returns - value
+            per_step = 0.5 * tf.square(error)
             if c.critic_loss == "huber":
-                per_step = tf.where(tf.abs(error) < 1.0, 0.5 * tf.square(error), tf.abs(error) - 0.5)
-            else:
-                per_step = 0.5 * tf.square(error)
+                per_step = tf.where(tf.abs(error) < 1.0, per_step, tf.abs(error) - 0.5)
             critic_loss = tf.reduce_mean(per_step) + networks.penalty(self.critic)
         critic_grads = critic_tape.gradient(critic_loss, self.critic.trainable_variables)
 
@@ -246,9 +245,7 @@ class ActorCritic(Agent):
 
     def _step(self) -> list[tuple[float, int]]:
         """One step of every env, stored at row t of the rollout; the update runs when the rollout is full."""
-        if self.runner.obs is None or self.runner.env is not self.env:  # `agent.env = other`: copies of it
-            if self.runner.env is not self.env:
-                self.runner = VectorRunner(self.env, self.config.n_envs)
+        if self.runner.obs is None:
             self.runner.reset(self._reset_seed())
             self.rollout.t = 0
             if self.reward_normalizer is not None:
@@ -267,6 +264,10 @@ class ActorCritic(Agent):
         if self.rollout.full:
             self._learn_from_rollout()
         return step.finished
+
+    def _take_env(self, env: gym.Env) -> None:  # `agent.env = other`: n_envs copies of it from now on
+        super()._take_env(env)
+        self.runner = VectorRunner(env, self.config.n_envs)
 
     def _after_learn(self) -> None:  # a learn() ending inside a rollout: its rows are checked now
         self.rollout.refuse_non_finite(self.num_timesteps)
@@ -293,8 +294,7 @@ class ActorCritic(Agent):
             self._features.refresh()
         r.t = 0
 
-    def train_metrics(self) -> dict[str, float]:
-        """Losses of the last update (NaN before the first)."""
+    def train_metrics(self) -> dict[str, float]:  # the last update's losses (NaN before the first)
         return dict(self._losses)
 
     # ---- prediction -----------------------------------------------------------------------------------
