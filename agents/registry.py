@@ -37,9 +37,15 @@ CLASSES: dict[str, str] = {target.split(":")[1]: name for name, target in AGENTS
 """Built-in class name (the tag a save carries in config.json) -> agent name."""
 
 
+ZOO_NAMES = {"a2c": "actor-critic"}
+"""rl-zoo3's and SB3's name of an agent whose name here is another, for the hint of an unknown name."""
+
+
 def _check_name(name: str) -> str:
-    if name not in AGENTS:
-        near = difflib.get_close_matches(name, list(AGENTS), n=1)
+    if name not in AGENTS:  # the hint: a class name (QLearning), rl-zoo3's (a2c), else the nearest spelling
+        squashed = {n.replace("-", ""): n for n in AGENTS} | ZOO_NAMES
+        key = name.lower().replace("-", "").replace("_", "")
+        near = [squashed[key]] if key in squashed else difflib.get_close_matches(name, list(AGENTS), n=1)
         hint = f" (did you mean {near[0]!r}?)" if near else ""
         raise ValueError(f"unknown agent {name!r}{hint}; choose from {', '.join(AGENTS)}")
     return name

@@ -61,9 +61,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume", metavar="DIR", help="train --timesteps more steps from DIR, or finish a sweep OUT"
     )
     add = p.add_argument
-    add("--agent", help=f"one of {', '.join(AGENTS)} (default actor-critic)")
+    add("--agent", "--algo", help=f"one of {', '.join(AGENTS)} (default actor-critic)")
     add("--env", help="any registered gymnasium id, RobotMaze-v0 included (default CartPole-v1)")
-    add("-n", "--timesteps", type=integer, metavar="N", help="env steps to train (default: the preset's)")
+    add(
+        "-n",
+        "--timesteps",
+        "--n-timesteps",
+        type=integer,
+        metavar="N",
+        help="env steps to train (default: the preset's)",
+    )
     add("--seed", type=int, help="random seed (default 0)")
     add("--out", metavar="DIR", help="run folder (default runs/<env>__<agent>__<seed>__<time>)")
     add("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -71,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     add("--map", metavar="PATH", help="RobotMaze map file, one row per line (same as --set desc_file=PATH)")
     add(
         "--eval-every",
+        "--eval-freq",
         type=integer,
         metavar="N",
         help="evaluate every N steps (default: budget/10; 0: never)",
@@ -78,6 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     add("--eval-episodes", type=int, metavar="K", help="episodes of each periodic evaluation (default 10)")
     add(
         "--checkpoint-every",
+        "--save-freq",
         type=integer,
         metavar="N",
         help="checkpoint every N steps (default: --eval-every)",

@@ -68,3 +68,31 @@ def test_a_load_that_cannot_use_the_bare_env_says_to_pass_the_wrapped_one(tmp_pa
     ):
         load_agent(tmp_path / "a")
     load_agent(tmp_path / "a", env=gym.wrappers.NormalizeObservation(gym.make("CartPole-v1")))
+
+
+def test_rl_zoo3s_flags_are_train_pys_own(tmp_path, capsys) -> None:
+    """rl-zoo3's --algo, --n-timesteps, --eval-freq and --save-freq are --agent, --timesteps, --eval-every and
+    --checkpoint-every; its (and SB3's) agent names get the name used here as a hint."""
+    import csv
+    import json
+
+    from experiment.cli import main
+
+    out = tmp_path / "run"
+    zoo = ["--algo", "q-learning", "--env", "RobotMaze-v0", "--n-timesteps", "2000", "--eval-freq", "500"]
+    assert main([*zoo, "--save-freq", "1000", "--out", str(out), "--no-progress"]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert (run["agent"], run["timesteps"], run["eval_every"], run["checkpoint_every"]) == (
+        "q-learning",
+        2000,
+        500,
+        1000,
+    )
+    with open(out / "metrics.csv") as f:
+        evals = [int(row["step"]) for row in csv.DictReader(f) if row["kind"] == "eval"]
+    assert evals == [500, 1000, 1500, 2000]
+    capsys.readouterr()
+    for name, hint in (("a2c", "actor-critic"), ("QLearning", "q-learning"), ("TD3", "td3")):
+        assert main(["--algo", name, "--out", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"unknown agent {name!r} (did you mean {hint!r}?)" in err[0], err
