@@ -24,11 +24,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+
 from agents.registry import AGENTS
 from experiment import sweep
 from experiment.inputs import (
     BAD_INPUT,
     UsageError,
+    check_env_id,
     integer,
     parse_seeds,
     refuse,
@@ -41,9 +44,25 @@ from experiment.jobs import is_finished
 from experiment.playback import evaluate_save
 from experiment.runs import RunSpec, resume_run, run_folder_of, start_run
 
+ZOO_FLAGS = {
+    "--hyperparams": "--set KEY=VALUE",
+    "-params": "--set KEY=VALUE",
+    "--env-kwargs": "--set env.KEY=VALUE",
+    "-f": "--out DIR, the run's own folder",
+    "--log-folder": "--out DIR, the run's own folder",
+    "-i": "--resume DIR",
+    "--trained-agent": "--resume DIR",
+    "--tensorboard-log": "no flag, every run writes OUT/tensorboard",
+    "-tb": "no flag, every run writes OUT/tensorboard",
+}
+"""rl-zoo3's train.py flags that have another form here, for the error that meets them."""
+
 
 class Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line and no usage block: the contract's bad-input shape
+        if message.startswith("unrecognized arguments:"):
+            zoo = [f"rl-zoo3's {f} here: {ours}" for f, ours in ZOO_FLAGS.items() if f in message.split()]
+            message += f" ({'; '.join(zoo)})" if zoo else ""
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
@@ -199,6 +218,10 @@ def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbos
         raise UsageError(f"--map is a RobotMaze-v0 map file, not an argument of {env}: --set env.KEY=VALUE")
     if args.grid and args.seeds is None:
         raise UsageError("--grid goes only with --seeds (a sweep): --seeds 0 for one seed")
+    if args.stop_when_solved:  # asked for by name: on an env without a reward threshold it would never stop
+        check_env_id(env)
+        if gym.spec(registered_id(env)).reward_threshold is None:
+            raise UsageError(f"--stop-when-solved needs a reward threshold, and {env} has none")
     if args.seeds is not None:
         refuse({"--seed": args.seed}, "cannot be used with --seeds")
         seeds = parse_seeds(args.seeds)

@@ -156,7 +156,12 @@ def learn_with_checks(
         agent.save(folder / "checkpoint")
         if on_checkpoint is not None:
             on_checkpoint()
-        print(f"\ninterrupted at step {agent.num_timesteps}: saved {folder / 'checkpoint'}", file=sys.stderr)
+        left = f"--timesteps {end - agent.num_timesteps}"  # the rest of this command's steps
+        print(
+            f"\ninterrupted at step {agent.num_timesteps}: saved {folder / 'checkpoint'}; "
+            f"go on with: python train.py --resume {folder} {left}",
+            file=sys.stderr,
+        )
         raise
     return False
 

@@ -28,6 +28,7 @@ MAZE = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--timesteps", "1000",
         (["--grid", "gamma=0.9,0.5"], "--grid goes only with --seeds (a sweep)"),
         (["--eval-every", "0", "--stop-when-solved"], "--stop-when-solved needs evaluations"),
         (["--seeds", "0-1", "--grid", "gamma=0.9,0.90"], "--grid gamma lists 0.90 twice"),
+        (["--stop-when-solved"], "--stop-when-solved needs a reward threshold, and RobotMaze-v0 has none"),
     ],
 )
 def test_conflicting_flags_are_refused(tmp_path: Path, capsys, extra: list[str], says: str) -> None:
@@ -71,3 +72,20 @@ def test_a_resume_that_could_never_stop_when_solved_is_refused(tmp_path: Path, c
     ]
     assert main(resume) == 2
     assert "--stop-when-solved needs evaluations" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("flags", "says"),
+    [
+        (["--hyperparams", "gamma:0.9"], "(rl-zoo3's --hyperparams here: --set KEY=VALUE)"),
+        (["-f", "logs", "--env-kwargs", "slip:0.1"], "(rl-zoo3's --env-kwargs here: --set env.KEY=VALUE; "),
+        (["--bogus"], "unrecognized arguments: --bogus (see --help)"),
+    ],
+)
+def test_rl_zoo3_flags_we_spell_otherwise_are_named(
+    tmp_path: Path, capsys, flags: list[str], says: str
+) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main([*MAZE, *flags, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert stop.value.code == 2 and len(err) == 1 and says in err[0], err

@@ -135,3 +135,31 @@ def test_a_sweep_resume_names_the_flags_as_typed(tmp_path, capsys):
     assert capsys.readouterr().err.startswith(
         "train.py: error: --checkpoint-every cannot be used with --resume"
     )
+
+
+def test_ctrl_c_keeps_a_checkpoint_and_says_how_to_go_on(tmp_path):
+    """SIGINT mid-run: exit 130, checkpoint/ saved, and stderr's last line gives the resume command for the
+    rest of the budget (steps done + steps left = the budget)."""
+    import re
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    budget, out = 20_000_000, tmp_path / "run"  # far more than the test waits for
+    train = Path(__file__).resolve().parents[1] / "train.py"
+    args = [sys.executable, str(train), "--agent", "q-learning", "--env", "RobotMaze-v0", "--out", str(out)]
+    args += ["-n", str(budget), "--eval-every", "0", "--checkpoint-every", str(budget), "--no-progress"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    while not (out / "metrics.csv").exists() or (out / "metrics.csv").stat().st_size < 2000:  # training
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=120) == 130
+    last = proc.stderr.read().strip().splitlines()[-1]
+    found = re.search(rf"saved {re.escape(str(out))}/checkpoint; go on with: python train.py --resume (\S+) "
+                      r"--timesteps (\d+)$", last)  # fmt: skip
+    assert found and found[1] == str(out), last
+    done = json.loads((out / "checkpoint" / "config.json").read_text())["num_timesteps"]
+    assert 0 < done < budget and done + int(found[2]) == budget
