@@ -90,9 +90,13 @@ def refuse_repeated_sets(sets: list[str]) -> None:
     """A key given to --set twice (or --map with desc_file=): the last would win without a word."""
     keys = [{"env.desc": "desc_file"}.get(key, key) for key, _ in map(_split, sets)]  # one map, either way
     twice = next((key for i, key in enumerate(keys) if key in keys[:i]), None)
+    if twice == "desc_file":
+        raise UsageError(
+            "the maze map is given twice (--map PATH, --set desc_file=PATH and --set env.desc=[...] each "
+            "give it): give it once"
+        )
     if twice is not None:
-        also = " (--map is desc_file=PATH)" if twice == "desc_file" else ""
-        raise UsageError(f"--set {twice} is given twice{also}: give it once")
+        raise UsageError(f"--set {twice} is given twice: give it once")
 
 
 def typed(agent: str, hyperparameters: dict[str, Any]) -> dict[str, Any]:

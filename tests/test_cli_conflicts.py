@@ -21,10 +21,10 @@ MAZE = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--timesteps", "1000",
     [
         (
             ["--map", "A.map", "--set", "desc_file=B.map"],
-            "--set desc_file is given twice (--map is desc_file=PATH)",
+            "the maze map is given twice (--map PATH, --set desc_file=PATH and --set env.desc=[...] each",
         ),
         (["--set", "gamma=0.9", "--set", "gamma=0.5"], "--set gamma is given twice: give it once"),
-        (["--map", "{A}", "--set", 'env.desc=["S..G"]'], "--set desc_file is given twice"),
+        (["--map", "{A}", "--set", 'env.desc=["S..G"]'], "the maze map is given twice"),
         (["--grid", "gamma=0.9,0.5"], "--grid goes only with --seeds (a sweep)"),
         (["--eval-every", "0", "--stop-when-solved"], "--stop-when-solved needs evaluations"),
         (["--seeds", "0-1", "--grid", "gamma=0.9,0.90"], "--grid gamma lists 0.90 twice"),
