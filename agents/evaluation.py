@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import warnings
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -14,6 +15,9 @@ from agents.env_checks import check_count
 if TYPE_CHECKING:
     from agents.base import Agent
 
+DEFAULT_MAX_EPISODE_STEPS = 10_000
+"""Where evaluate cuts an episode of an env with no time limit of its own."""
+
 
 def evaluate(
     agent: Agent,
@@ -21,9 +25,15 @@ def evaluate(
     n_episodes: int = 10,
     deterministic: bool = True,
     seed: int | None = None,
+    *,
+    max_episode_steps: int | None = None,
 ) -> list[float]:
     """The undiscounted returns of `n_episodes` episodes; with `seed`, episode i resets with seed + i, and a
     stochastic policy samples from a stream of that seed (the agent's own is left where it was).
+
+    An episode is cut after `max_episode_steps` steps; by default the env's own time limit alone cuts it,
+    and an env without one is cut at DEFAULT_MAX_EPISODE_STEPS, with a warning, so that a greedy policy
+    that loops (CliffWalking-v1 has no limit) cannot hang the call.
 
     A Stable-Baselines3 model plays too: `deterministic` goes by keyword (its second parameter is a recurrent
     state), and of its `(action, state)` pair the action is played; a recurrent model (a state that is not
@@ -31,6 +41,10 @@ def evaluate(
     """
     env = make_env(env)
     n_episodes = check_count("n_episodes", n_episodes)
+    if max_episode_steps is not None:
+        max_episode_steps = check_count("max_episode_steps", max_episode_steps)
+    warn = max_episode_steps is None and not _has_time_limit(env)  # a cut the caller did not ask for
+    cap = DEFAULT_MAX_EPISODE_STEPS if warn else max_episode_steps
     for what in ("observation", "action"):
         _check_plays(agent, what, getattr(agent, f"{what}_space", None), getattr(env, f"{what}_space"))
     if getattr(agent, "env", None) is env and getattr(agent, "_obs", None) is not None:
@@ -45,19 +59,37 @@ def evaluate(
     try:
         for i in range(n_episodes):
             obs, _ = env.reset(seed=None if seed is None else seed + i)
-            total, done = 0.0, False
+            total, done, steps = 0.0, False, 0
             while not done:
                 action = act(obs, deterministic=deterministic) if by_name else act(obs, deterministic)
                 if isinstance(action, tuple):
                     action = _action_of(action, env.action_space)
                 obs, reward, terminated, truncated, _ = env.step(action)
-                total += float(reward)
-                done = terminated or truncated
+                total, steps = total + float(reward), steps + 1
+                done = terminated or truncated or steps == cap
+            if warn and steps == cap and not (terminated or truncated):
+                warn = False  # once per call
+                warnings.warn(
+                    f"evaluate: the env has no time limit, and episodes are cut at {cap} steps (one ran that"
+                    " long): pass max_episode_steps= to cut elsewhere, or give the env a time limit"
+                    " (gym.make(id, max_episode_steps=N); train.py: --set env.max_episode_steps=N)",
+                    stacklevel=2,
+                )
             returns.append(total)
     finally:
         if own_stream:
             agent.predict_rng = kept
     return returns
+
+
+def _has_time_limit(env: gym.Env) -> bool:
+    """A TimeLimit among the env's wrappers (gym.make's for a registered limit): its episodes end by
+    themselves. An env's spec is no proof: `gym.make(id).unwrapped` keeps its spec and loses the limit."""
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, gym.wrappers.TimeLimit):
+            return True
+        env = env.env
+    return False
 
 
 def _takes_deterministic(predict: Any) -> bool:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from experiment.cli import main
 
 TRAIN = ["--agent", "tabular-actor-critic", "--env", "RobotMaze-v0", "--timesteps", "3000", "--no-progress"]
@@ -33,3 +35,15 @@ def test_stochastic_goes_only_with_evaluate(tmp_path: Path, capsys) -> None:
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["train.py: error: --stochastic goes only with --evaluate DIR"]
     assert not (tmp_path / "run").exists()
+
+
+def test_a_run_on_an_env_with_no_time_limit_finishes_its_evaluations(tmp_path: Path, capsys) -> None:
+    """CliffWalking-v1 has none: the greedy policy of a short run loops, and train.py hung at its first
+    periodic evaluation. Every evaluation now cuts at 10,000 steps and says so."""
+    run = ["--agent", "q-learning", "--env", "CliffWalking-v1", "--timesteps", "1000", "--seed", "900"]
+    run += ["--eval-every", "500", "--eval-episodes", "1", "--episodes", "2", "--no-progress", "--json"]
+    with pytest.warns(UserWarning, match="no time limit, and episodes are cut at 10000 steps"):
+        assert main([*run, "--out", str(tmp_path / "run")]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["returns"] == [-10_000.0] * 2
+    with pytest.warns(UserWarning, match="cut at 10000 steps"):
+        assert _evaluate(capsys, str(tmp_path / "run"))["returns"] == [-10_000.0] * 5

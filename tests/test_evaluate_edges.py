@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -105,3 +106,38 @@ def test_a_predict_is_called_as_it_can_be_and_what_it_returns_is_played() -> Non
     recurrent = _Policy(lander, lambda obs, deterministic: (np.zeros(2, np.float32), np.zeros(4)))
     with pytest.raises(ValueError, match="recurrent state"):
         evaluate(recurrent, lander, 1, seed=0)
+
+
+def test_an_env_with_no_time_limit_is_cut_with_one_warning() -> None:
+    """CliffWalking-v1 has no time limit: an untrained greedy Q-learner walks up into the top-left corner
+    and bumps the wall forever, -1 a step, so evaluate never returned (nor train.py's first evaluation)."""
+    agent = QLearning("CliffWalking-v1", seed=900)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert evaluate(agent, "CliffWalking-v1", 1, max_episode_steps=25) == [-25.0]  # asked for: no word
+    with pytest.warns(UserWarning, match="no time limit, and episodes are cut at 10000 steps") as caught:
+        assert evaluate(agent, "CliffWalking-v1", 2, seed=900) == [-10_000.0, -10_000.0]
+    assert len(caught) == 1  # once per call, not per episode
+    maze = gym.make("RobotMaze-v0").unwrapped  # a registered limit, lost with its wrapper
+    with pytest.warns(UserWarning, match="cut at 10000 steps"):
+        assert evaluate(QLearning(maze, seed=900), maze, 1) == [-10_000.0]
+    with pytest.raises(ValueError, match="max_episode_steps must be a positive integer"):
+        evaluate(agent, "CliffWalking-v1", 1, max_episode_steps=0)
+
+
+def test_an_env_with_a_time_limit_is_evaluated_as_before() -> None:
+    agent = QLearning("RobotMaze-v0", seed=901).learn(3000)
+    by_hand, env = [], gym.make("RobotMaze-v0")
+    for i in range(3):
+        obs, _ = env.reset(seed=950 + i)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(agent.predict(obs))
+            total, done = total + float(reward), terminated or truncated
+        by_hand.append(total)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert evaluate(agent, "RobotMaze-v0", 3, seed=950) == by_hand
+        assert evaluate(agent, "RobotMaze-v0", 3, seed=950, max_episode_steps=10_000) == by_hand
+        looping = QLearning("CliffWalking-v1", seed=902)
+        assert evaluate(looping, gym.make("CliffWalking-v1", max_episode_steps=40), 1) == [-40.0]
