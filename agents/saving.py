@@ -12,6 +12,7 @@ import json
 import os
 import shutil
 import uuid
+import warnings
 import zipfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -49,15 +50,12 @@ def _exchange(a: Path, b: Path) -> bool:
 def _fsync_tree(root: Path) -> None:
     for dirpath, _dirs, files in os.walk(root):
         for name in files:
-            fd = os.open(os.path.join(dirpath, name), os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-        _fsync_dir(Path(dirpath))
+            _fsync(Path(dirpath, name))
+        _fsync(Path(dirpath))
 
 
-def _fsync_dir(path: Path) -> None:
+def _fsync(path: Path) -> None:
+    """A file or a folder (its entries) on the disk."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -93,13 +91,13 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
                     shutil.rmtree(old)
                 os.rename(path, old)
                 os.rename(tmp, path)
-                _fsync_dir(path.parent)
+                _fsync(path.parent)
                 shutil.rmtree(old)
                 return
-            _fsync_dir(path.parent)
+            _fsync(path.parent)
         else:
             os.rename(tmp, path)
-            _fsync_dir(path.parent)
+            _fsync(path.parent)
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
@@ -122,11 +120,23 @@ def check_replaceable(path: Path) -> None:
     strangers = [e.name for e in entries if e.name not in known and e.name not in FOLDER_METADATA]
     if own is None or strangers:
         what = f"holds {strangers[0]!r}, which" if strangers else "holds no save (config.json), and its files"
+        if not strangers and (path / "config.json").is_file() and (problem := _config_problem(path)):
+            what = f"holds a damaged save ({problem}), whose files"
         hint = " (a run folder's save is its model/ folder)" if (path / "run.json").is_file() else ""
         raise ValueError(
             f"cannot save to {path}: it {what} a save would delete: move them out, or save to an empty or new"
             f" folder{hint}"
         )
+
+
+def _config_problem(path: Path) -> str | None:
+    """Why a save's config.json cannot be read (a damaged save, for the user to mend or move); None for a
+    JSON object, if maybe not a save's (a user's own config.json)."""
+    try:
+        read_json(path / "config.json")
+    except ValueError as e:
+        return str(e)
+    return None
 
 
 def write_config(folder: Path, config: dict[str, Any]) -> None:
@@ -157,11 +167,12 @@ def _old_sibling(path: Path) -> Path:
     return path.parent / f".{path.name}.old"
 
 
-def resolve_save(path: str | os.PathLike) -> Path:
+def resolve_save(path: str | os.PathLike, *, quiet: bool = False) -> Path:
     """The save folder to read at `path`.
 
     `path` itself; or the `.old` sibling left by a save killed mid-swap; or, for a train.py run folder,
-    the newer of its `model/` and `checkpoint/` saves (by step count; a tie goes to `model/`).
+    the newer of its `model/` and `checkpoint/` saves (by step count; a tie goes to `model/`). A damaged one
+    of the two is named: in a warning when the other is used (unless `quiet`), else in the error.
     """
     path = Path(path)
     direct = _save_at(path)
@@ -171,18 +182,38 @@ def resolve_save(path: str | os.PathLike) -> Path:
         raise FileNotFoundError(f"no save at {path}: the folder does not exist")
     if not path.is_dir():
         raise ValueError(f"no save at {path}: it is not a folder")
-    found = []
+    found, damaged = [], []
     for name in ("model", "checkpoint"):
-        save = _save_at(path / name)
-        if save is not None:
+        save = _save_at(path / name) or (path / name if (path / name).is_dir() else None)
+        if save is not None:  # a folder without config.json is a damaged save: saves write it last
             try:
-                steps = int(read_json(save / "config.json").get("num_timesteps", -1))
-            except (ValueError, TypeError):
-                continue
-            found.append((steps, name == "model", save))
+                found.append((_steps_of(save), name == "model", save))
+            except ValueError as e:
+                damaged.append(str(e))
     if found:
-        return max(found)[2]
-    raise ValueError(f"no save at {path}: config.json is missing (nor is there a model/ or checkpoint/ save)")
+        steps, _, chosen = max(found)
+        for problem in damaged if not quiet else []:
+            warnings.warn(f"{problem}; using {chosen} (step {steps}) instead", stacklevel=2)
+        return chosen
+    best = f" ({path / 'best'} holds a save of its own)" if _save_at(path / "best") else ""  # a run's best/
+    if damaged:
+        raise ValueError(f"no save at {path} can be read: {'; '.join(damaged)}{best}")
+    raise ValueError(
+        f"no save at {path}: config.json is missing (nor is there a model/ or checkpoint/ save){best}"
+    )
+
+
+def _steps_of(save: Path) -> int:
+    """The step count of a save's config.json; ValueError naming the file when it is unreadable."""
+    steps = read_json(save / "config.json").get("num_timesteps")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise ValueError(f"{save}/config.json: num_timesteps is not a non-negative integer, got {steps!r}")
+    return steps
+
+
+def has_save_folder(path: Path) -> bool:
+    """A folder at `path`, or the `.old` sibling a save killed mid-swap leaves: a save, if maybe damaged."""
+    return path.is_dir() or _old_sibling(path).is_dir()
 
 
 def _save_at(path: Path) -> Path | None:

@@ -130,14 +130,10 @@ NEVER_SAVED = "holds a run stopped before its first save: nothing to resume; del
 
 
 def never_saved(folder: Path) -> bool:
-    """A run folder (run.json) with no save in it yet: a run killed before its first checkpoint."""
-    if not (folder / "run.json").is_file():
-        return False
-    try:
-        saving.resolve_save(folder)
-    except (OSError, ValueError):
-        return True
-    return False
+    """A run folder (run.json) with no save folder yet: a run killed before its first save (a damaged save
+    is not this, and loading it names the damaged file)."""
+    saves = (folder / name for name in ("model", "checkpoint", "best"))
+    return (folder / "run.json").is_file() and not any(saving.has_save_folder(save) for save in saves)
 
 
 def threshold_of(env: gym.Env) -> float | None:
@@ -222,12 +218,14 @@ def resume_run(
     folder_lock.refuse_if_held_above(Path(folder))  # its run folder's driver, or a live sweep's
     if never_saved(Path(folder)):
         raise UsageError(f"{folder} {NEVER_SAVED}")
-    home = run_folder_of(saving.resolve_save(folder))
+    home = run_folder_of(saving.resolve_save(folder, quiet=True))  # a damaged save warns once, below
     go_on = dict(timesteps=timesteps, settings=settings, progress=progress, verbose=verbose)
     if home is not None:
         if out is not None and Path(out).resolve() != home.resolve():
             raise UsageError(f"--out cannot move the run in {home}: resume appends to its own run folder")
         with folder_lock.holding(home):
+            for name in ("model", "checkpoint", "best"):  # as train() does, but before a damaged one warns
+                saving.check_replaceable(home / name)
             save = saving.resolve_save(folder)  # under the lock: the newest save, not one a driver replaced
             check_env_id((run := read_run(save))["env"])  # `module:EnvId` imports it: the save's id is known
             return _go_on(load_save(save), save, home, run, **go_on)
