@@ -27,7 +27,7 @@ SAVE_FORMAT = 2
 READABLE_FORMATS = (1, 2)
 """Formats this version loads: 1 is version 0.1's (its agents read both layouts)."""
 
-_RENAME_EXCHANGE = 2
+_AT_FDCWD, _RENAME_EXCHANGE = -100, 2
 _libc = None
 
 
@@ -42,9 +42,7 @@ def _exchange(a: Path, b: Path) -> bool:
             _libc = False
     if not _libc:
         return False
-    at_fdcwd = -100
-    rc = _libc.renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE)
-    return rc == 0
+    return _libc.renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0
 
 
 def _fsync_tree(root: Path) -> None:
@@ -75,8 +73,11 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
     path = Path(path)
     if path.is_symlink():  # save into the folder it names; exchanging the link itself would strand it
         path = path.resolve()
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"cannot save to {path}: it exists and is not a directory")
+    blocking = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), None)
+    if blocking is not None:  # a file in the way (mkdir's word for one above: FileExistsError [Errno 17])
+        parent = "its parent " if blocking == path.parent else ""
+        what = "it exists and is not" if blocking == path else f"{parent}{blocking} is a file, not"
+        raise ValueError(f"cannot save to {path}: {what} a directory")
     check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
@@ -130,8 +131,7 @@ def check_replaceable(path: Path) -> None:
 
 
 def _config_problem(path: Path) -> str | None:
-    """Why a save's config.json cannot be read (a damaged save, for the user to mend or move); None for a
-    JSON object, if maybe not a save's (a user's own config.json)."""
+    """Why a damaged save's config.json cannot be read; None for a JSON object (a user's own, maybe)."""
     try:
         read_json(path / "config.json")
     except ValueError as e:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -57,6 +58,18 @@ def test_saving_onto_a_file_is_refused(tmp_path) -> None:
     (tmp_path / "f").write_text("x")
     with pytest.raises(ValueError, match="not a directory"):
         QLearning(MAZE).save(tmp_path / "f")
+
+
+def test_saving_under_a_file_is_refused_naming_it(tmp_path) -> None:
+    """mkdir's own word was FileExistsError [Errno 17] naming only the file, not the save it stopped."""
+    file = tmp_path / "some_file"
+    file.write_text("x")
+    agent = QLearning(MAZE, seed=900)
+    with pytest.raises(ValueError, match=re.escape(f"save to {file}/x: its parent {file} is a file, not a")):
+        agent.save(file / "x")
+    with pytest.raises(ValueError, match=re.escape(f"save to {file}/x/y: {file} is a file, not a directory")):
+        agent.save(file / "x" / "y")
+    assert file.read_text() == "x" and list(tmp_path.iterdir()) == [file]
 
 
 def test_a_save_replaces_only_the_files_of_the_save_it_finds(tmp_path) -> None:
