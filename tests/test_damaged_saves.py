@@ -3,7 +3,8 @@ passed over without a word for the other save (an older one).
 
 Found by a user's audit: with model/ and checkpoint/ both damaged (best/ whole), --resume said the run
 "stopped before its first save" and to delete the folder, --evaluate that config.json was "missing"; with
-model/ alone damaged, --evaluate played checkpoint/ (fewer steps) with no word.
+model/ alone damaged, --evaluate played checkpoint/ (fewer steps) with no word; a truncated actor.keras was
+"File not found".
 """
 
 from __future__ import annotations
@@ -91,4 +92,35 @@ def test_a_damaged_model_save_is_named_when_the_checkpoint_is_played(
     before = files(run)
     line = refused(capsys, "--resume", str(run), "--timesteps", "500")  # its files would go with a save
     assert f"cannot save to {run}/model: it " + refusal.replace("MODEL", str(run / "model")) in line
+    assert files(run) == before
+
+
+def test_a_truncated_keras_file_is_named_as_one_not_as_missing(tmp_path: Path, capsys) -> None:
+    """Keras' word for a .keras file cut short is "File not found", of a file that is there."""
+    run = tmp_path / "ac"
+    args = [
+        "--agent",
+        "actor-critic",
+        "--env",
+        "CartPole-v1",
+        "-n",
+        "64",
+        "--eval-every",
+        "32",
+        "--seed",
+        "901",
+    ]
+    args += ["--eval-episodes", "1", "--episodes", "1", "--set", "n_envs=1", "--no-progress"]
+    assert main([*args, "--out", str(run)]) == 0
+    capsys.readouterr()
+    for name in ("model", "checkpoint"):
+        actor = run / name / "actor.keras"
+        actor.write_bytes(actor.read_bytes()[:1000])
+    before = files(run)
+    for command in (["--resume", str(run), "--timesteps", "32"], ["--evaluate", str(run)]):
+        line = refused(capsys, *command)
+        assert line.endswith(
+            f"{run}/model/actor.keras is not a .keras archive (a zip file): it is truncated or damaged"
+        )
+        assert "not found" not in line
     assert files(run) == before

@@ -274,7 +274,7 @@ def cli(saves, tmp_path_factory: pytest.TempPathFactory) -> dict:
 @pytest.mark.parametrize(
     ("case", "says"),
     [
-        ("truncated actor", r"truncated/actor\.keras cannot be loaded as a Keras model"),
+        ("truncated actor", r"truncated/actor\.keras is not a \.keras archive \(a zip file\): it is trunc"),
         ("lambda actor", r"hostile/actor\.keras cannot be loaded as a Keras model: .*`Lambda` layer"),
         ("other spaces", OTHER_SPACES),
         ("nan reward actor-critic", r"non-finite reward from the env at step \d+: training stopped"),

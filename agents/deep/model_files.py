@@ -7,6 +7,7 @@ checked against the network it is restored into before anything is assigned, so 
 from __future__ import annotations
 
 import warnings
+import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -170,6 +171,8 @@ def load_model(path: Path) -> keras.Model:
     """A `.keras` file loaded with safe mode on: a Lambda layer or other stored code is refused, never run."""
     if not path.is_file():
         raise ValueError(f"{path} is missing")
+    if not zipfile.is_zipfile(path):  # Keras' own word for a cut file is "File not found"
+        raise ValueError(f"{path} is not a .keras archive (a zip file): it is truncated or damaged")
     try:
         model = keras.saving.load_model(path, compile=False, safe_mode=True)
     except Exception as e:  # Keras raises many types for bad files; name the file, keep the reason
