@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from agents import saving
 from agents.base import read_config
-from agents.evaluation import evaluate
+from agents.evaluation import evaluate, has_time_limit
 from agents.registry import agent_name
 from experiment import runs
 from experiment.inputs import UsageError, make_env, positive_count, registered_id
@@ -27,7 +28,9 @@ def play(
     agent: Agent, env: Any, seed: int | None, on_frame: Any, deterministic: bool = True
 ) -> tuple[float, int]:
     """One episode (greedy unless told), `on_frame(env.render())` after the reset and after every step;
-    (return, length)."""
+    (return, length). An env with no time limit is cut at PLAY_MAX_STEPS, with a warning: a greedy policy
+    that loops would otherwise render (or fill a GIF) forever."""
+    cap = None if has_time_limit(env) else PLAY_MAX_STEPS
     obs, _ = env.reset(seed=seed)
     on_frame(env.render())
     total, length, done = 0.0, 0, False
@@ -35,8 +38,14 @@ def play(
         obs, reward, terminated, truncated, _ = env.step(agent.predict(obs, deterministic=deterministic))
         total, length = total + float(reward), length + 1
         on_frame(env.render())
-        done = terminated or truncated
+        done = terminated or truncated or length == cap
+    if length == cap and not (terminated or truncated):
+        warnings.warn(f"the env has no time limit: the episode shown was cut at {cap} steps", stacklevel=2)
     return total, length
+
+
+PLAY_MAX_STEPS = 1_000
+"""Where a watched episode of an env without a time limit is cut (1,000 frames of a GIF fit in memory)."""
 
 
 def episode_gif(

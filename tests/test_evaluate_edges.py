@@ -141,3 +141,21 @@ def test_an_env_with_a_time_limit_is_evaluated_as_before() -> None:
         assert evaluate(agent, "RobotMaze-v0", 3, seed=950, max_episode_steps=10_000) == by_hand
         looping = QLearning("CliffWalking-v1", seed=902)
         assert evaluate(looping, gym.make("CliffWalking-v1", max_episode_steps=40), 1) == [-40.0]
+
+
+def test_a_watched_episode_of_an_env_with_no_time_limit_is_cut() -> None:
+    """train.py --render / --gif play one episode: on CliffWalking-v1 a looping greedy policy rendered (or
+    filled a GIF's frames) forever."""
+    from experiment.playback import PLAY_MAX_STEPS, play
+
+    frames: list[str] = []
+    env = gym.make("CliffWalking-v1", render_mode="ansi")
+    with pytest.warns(
+        UserWarning, match=f"no time limit: the episode shown was cut at {PLAY_MAX_STEPS} steps"
+    ):
+        assert play(QLearning(env, seed=900), env, 900, frames.append) == (-PLAY_MAX_STEPS, PLAY_MAX_STEPS)
+    assert len(frames) == PLAY_MAX_STEPS + 1
+    limited = gym.make("CliffWalking-v1", render_mode="ansi", max_episode_steps=30)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # its own limit ends it: no word
+        assert play(QLearning(limited, seed=900), limited, 900, frames.append) == (-30.0, 30)
