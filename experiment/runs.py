@@ -122,7 +122,9 @@ def check_empty(out: Path) -> None:
     if out.is_dir() and folder_lock.entries(out):
         if never_saved(out):
             raise UsageError(f"{out} {NEVER_SAVED}")
-        raise UsageError(f"{out} already exists and is not empty: choose a new --out, or --resume {out}")
+        ours = (out / "run.json").is_file() or (out / "config.json").is_file()  # a run folder or a save
+        resume = f", or --resume {out}" if ours else ""
+        raise UsageError(f"{out} already exists and is not empty: choose a new --out{resume}")
 
 
 NEVER_SAVED = "holds a run stopped before its first save: nothing to resume; delete it, or choose a new --out"

@@ -194,10 +194,15 @@ def test_out_inside_a_file_or_a_resumed_bare_save_into_a_full_folder_exits_2(tmp
     (full / "mine.txt").write_text("mine\n")
     proc = train("--resume", str(tmp_path / "bare"), "--timesteps", "100", "--out", str(full))
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
-    assert proc.stderr.splitlines() == [
-        f"train.py: error: {full} already exists and is not empty: choose a new --out, or --resume {full}"
+    assert proc.stderr.splitlines() == [  # a folder of the user's own: no run to --resume in it
+        f"train.py: error: {full} already exists and is not empty: choose a new --out"
     ]
     assert sorted(p.name for p in full.iterdir()) == ["mine.txt"]
+    bare = tmp_path / "bare"
+    proc = train(*MAZE_RUN, "--out", str(bare))  # a save: --resume is the way on
+    assert proc.stderr.splitlines() == [
+        f"train.py: error: {bare} already exists and is not empty: choose a new --out, or --resume {bare}"
+    ]
 
 
 def test_flags_a_mode_would_ignore_are_refused_with_one_line(tmp_path) -> None:
