@@ -36,6 +36,25 @@ def check_space(owner: str, what: str, space: gym.Space, *kinds: type[gym.Space]
         raise ValueError(f"{owner} needs a {names} {what} space, got {space}")
 
 
+def check_observation_input(what: str, shape: tuple[int | None, ...], space: gym.Space) -> None:
+    """A model's observation input (`shape`, without the batch axis) against the env's observations, so a
+    misfit is named before the agent first calls the model (Keras would name only an internal probe batch).
+    A Discrete observation comes as its index (shape ()); a Box's must match its shape (None fits any)."""
+    if isinstance(space, gym.spaces.Discrete) and shape != ():
+        raise ValueError(
+            f"the {what} takes inputs of shape {(None, *shape)}; a Discrete observation comes as its index, "
+            "a batch of shape (batch,): start it with keras.Input(shape=(), dtype='int64')"
+        )
+    fits = len(shape) == len(space.shape) and all(
+        m in (None, s) for m, s in zip(shape, space.shape, strict=False)
+    )
+    if isinstance(space, gym.spaces.Box) and not fits:
+        raise ValueError(
+            f"the {what} takes inputs of shape {shape}, the env's observations have shape {space.shape}: "
+            f"start it with keras.Input(shape={space.shape})"
+        )
+
+
 def observation_check(space: gym.Space) -> Callable[[Any, int], None]:
     """A check of one observation from the env against `space`, built once: a Discrete index in range (a
     table would take -1 as its last row), a Box observation of the space's shape (a batch of one, or the

@@ -14,7 +14,7 @@ import keras
 import numpy as np
 import pytest
 
-from agents import DQN, TD3, ActorCritic
+from agents import DDPG, DQN, TD3, ActorCritic
 
 DATA = (np.random.default_rng(0).normal(size=(500, 4)) * [1, 2, 0.2, 2] + [5, -3, 1, 2]).astype(np.float32)
 
@@ -207,3 +207,82 @@ class NestedSubclassDQN(DQN):
 def test_a_subclassed_model_inside_a_functional_one_is_refused_by_name() -> None:
     with pytest.raises(ValueError, match="the Q-network holds a subclassed Head: build it functionally"):
         NestedSubclassDQN("CartPole-v1", seed=0)
+
+
+class SeqActor(ActorCritic):
+    def build_actor(self) -> keras.Model:
+        layers = [keras.Input(shape=(3,)), keras.layers.Dense(16, activation="tanh"), keras.layers.Dense(1)]
+        return keras.Sequential(layers)
+
+
+class WideActor(ActorCritic):  # the README's subclass, for Pendulum's Box actions
+    def build_actor(self) -> keras.Model:
+        inputs, x = self.observation_input()
+        x = keras.layers.Dense(16, activation="relu")(x)
+        return keras.Model(inputs, keras.layers.Dense(self.action_space.shape[0])(x))
+
+
+def test_normalize_observations_refuses_a_model_that_would_see_raw_observations() -> None:
+    """The option normalises inside models built on observation_input(); a model of the user's own without
+    that layer was accepted, and acted on raw observations while the critic and `hyperparameters` said not."""
+    refused = r"normalize_observations=True, but the actor has no 'obs_norm' layer, so it would see raw"
+    fix = r"build it on self.observation_input\(\), or pass normalize_observations=False"
+    with pytest.raises(ValueError, match=f"{refused} observations: {fix}"):
+        SeqActor("Pendulum-v1", seed=900, normalize_observations=True)
+
+    class RawCritic(ActorCritic):
+        def build_critic(self) -> keras.Model:
+            inputs = keras.Input((3,))
+            return keras.Model(inputs, keras.layers.Dense(1)(keras.layers.Dense(8)(inputs)))
+
+    with pytest.raises(ValueError, match="but the critic has no 'obs_norm' layer"):
+        RawCritic("Pendulum-v1", seed=901, normalize_observations=True)
+    SeqActor("Pendulum-v1", seed=902)  # without the option it is the user's to normalise
+    agent = WideActor("Pendulum-v1", seed=903, n_envs=2, n_steps=5, normalize_observations=True).learn(20)
+    norm = agent.actor.get_layer("obs_norm")  # the statistics reach the user's actor too
+    np.testing.assert_allclose(norm.moving_mean.numpy(), agent.obs_moments.mean, rtol=1e-6)
+    assert agent.obs_moments.count == 20
+
+
+class WrongLogits(ActorCritic):
+    def build_actor(self) -> keras.Model:
+        inputs, x = self.observation_input()
+        return keras.Model(inputs, keras.layers.Dense(3)(x))
+
+
+def _on_input(cls: type, method: str, shape: tuple[int, ...], n_out: int) -> type:
+    """`cls` with `method` building a model on keras.Input(shape) (a critic of DDPG's also takes actions)."""
+
+    def build(self) -> keras.Model:
+        obs = keras.Input(shape)
+        if method == "build_critic" and cls in (DDPG, TD3):
+            act = keras.Input(self.action_space.shape)
+            return keras.Model([obs, act], keras.layers.Dense(1)(keras.layers.Concatenate()([obs, act])))
+        return keras.Model(obs, keras.layers.Dense(n_out)(obs))
+
+    return type(f"Own{cls.__name__}", (cls,), {method: build})
+
+
+@pytest.mark.parametrize(
+    ("agent", "env", "message"),
+    [
+        (WrongLogits, "CartPole-v1", r"the actor outputs shape \(None, 3\), expected \(None, 2\)"),
+        (_on_input(ActorCritic, "build_actor", (5,), 2), "CartPole-v1", r"the actor takes inputs of shape"),
+        (_on_input(ActorCritic, "build_critic", (5,), 1), "CartPole-v1", r"the critic takes inputs of shape"),
+        (_on_input(DQN, "build_q_network", (5,), 2), "CartPole-v1", r"the Q-network takes inputs of shape"),
+        (_on_input(DDPG, "build_actor", (5,), 1), "Pendulum-v1", r"the actor takes inputs of shape"),
+        (
+            _on_input(TD3, "build_critic", (5,), 1),
+            "Pendulum-v1",
+            r"takes inputs of shapes \[\(5,\), \(1,\)\]",
+        ),
+    ],
+)
+def test_a_model_that_does_not_fit_the_env_is_refused_naming_both_shapes(agent, env, message) -> None:
+    """An input misfit came as Keras's own error about a probe batch (shape (7, 4)), an ActorCritic output
+    misfit without the shape given."""
+    env_shape = gym.make(env).observation_space.shape
+    if message.endswith("inputs of shape"):
+        message += rf" \(5,\), the env's observations have shape \({env_shape[0]},\)"
+    with pytest.raises(ValueError, match=message):
+        agent(env, seed=904)

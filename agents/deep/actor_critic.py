@@ -22,7 +22,7 @@ import tensorflow as tf
 
 from agents import env_checks, saving
 from agents.base import Agent
-from agents.deep import graph_calls, model_files, networks
+from agents.deep import graph_calls, model_files, networks, normalization
 from agents.deep.actor_critic_config import ActorCriticConfig
 from agents.deep.fast_forward import FastForward
 from agents.deep.normalization import ReturnNormalizer, RunningMoments, normalize_observations
@@ -145,9 +145,9 @@ class ActorCritic(Agent):
         n_out = int(self.action_space.n) if self.discrete_actions else int(self.action_space.shape[0])
         for what, model, shape in (("actor", self.actor, (n_out,)), ("critic", self.critic, (1,))):
             logits = what == "actor" and self.discrete_actions
-            networks.check_model(model, what, 1, self.observation_space, logits)
-            if tuple(model.outputs[0].shape[1:]) != shape:
-                raise ValueError(f"the {what} must give one output of shape (batch, {shape[0]})")
+            networks.check_model(model, what, 1, self.observation_space, logits, output=shape)
+            if self.config.normalize_observations and isinstance(self.observation_space, gym.spaces.Box):
+                normalization.check_normalizes(model, what)
 
     # ---- training -------------------------------------------------------------------------------------
     def _update_step(self, obs, next_obs, actions, rewards, terminated, done) -> dict[str, Any]:

@@ -148,16 +148,9 @@ class DDPG(OffPolicyAgent):
         return x
 
     def _check_networks(self) -> None:
-        n = self.action_space.shape[0]
-        networks.check_model(self.actor, "actor", 1)  # the counts of inputs and outputs; then the shapes
-        shape = tuple(self.actor.outputs[0].shape)
-        if shape[1:] != (n,):
-            raise ValueError(f"the actor outputs shape {shape}, expected (None, {n})")
-        for critic in self.critics:
-            networks.check_model(critic, f"critic {critic.name!r}", 2)
-            shape = tuple(critic.outputs[0].shape)
-            if shape[1:] != (1,):
-                raise ValueError(f"the critic {critic.name!r} outputs shape {shape}, expected (None, 1)")
+        networks.check_model(self.actor, "actor", 1, self.observation_space, output=self.action_space.shape)
+        for critic in self.critics:  # its two inputs' shapes are checked here, in the order they come
+            networks.check_model(critic, f"critic {critic.name!r}", 2, output=(1,))
             given = [tuple(x.shape[1:]) for x in critic.inputs]  # a list in this order: a dict's are sorted
             wanted = [self.observation_space.shape, self.action_space.shape]
             if given != wanted:

@@ -156,10 +156,7 @@ class DQN(OffPolicyAgent):
         return keras.Model(inputs, q_values, name="q_network")
 
     def _check_networks(self) -> None:
-        networks.check_model(self.q_network, "Q-network", 1, self.observation_space)
-        shape = tuple(self.q_network.outputs[0].shape)
-        if shape[1:] != (self.n_actions,):
-            raise ValueError(f"the Q-network outputs shape {shape}, expected (None, {self.n_actions})")
+        networks.check_model(self.q_network, "Q-network", 1, self.observation_space, output=(self.n_actions,))
 
     def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
         c = self.config

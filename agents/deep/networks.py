@@ -19,6 +19,7 @@ import keras
 import numpy as np
 import tensorflow as tf
 
+from agents import env_checks
 from agents.config import MAX_SEED as MAX_SEED  # seed_everything's limit
 from agents.deep import model_files
 
@@ -58,9 +59,8 @@ def scaled_to_bounds(x: keras.KerasTensor, space: gym.Space, name: str, owner: s
     built-in layer: it loads in safe mode, and FastForward replays it in numpy). In float32, as DDPG's
     `_half_range` and `_middle`.
     """
-    finite = (
-        isinstance(space, gym.spaces.Box) and np.isfinite(space.low).all() and np.isfinite(space.high).all()
-    )
+    box = isinstance(space, gym.spaces.Box)
+    finite = box and np.isfinite(space.low).all() and np.isfinite(space.high).all()
     if not finite or (space.high <= space.low).any():
         raise ValueError(f"{owner} needs a Box with finite bounds, high > low, got {space}")
     low, high = np.asarray(space.low, np.float32).reshape(-1), np.asarray(space.high, np.float32).reshape(-1)
@@ -147,15 +147,18 @@ def mlp(
 
 
 def check_model(
-    model: Any, what: str, n_inputs: int, observations: gym.Space | None = None, logits: bool = False
+    model: Any,
+    what: str,
+    n_inputs: int,
+    observations: gym.Space | None = None,
+    logits: bool = False,
+    output: tuple[int, ...] | None = None,
 ) -> None:
-    """A keras.Model with `n_inputs` inputs and one output, so the agent can trace it and check its shapes;
-    for Discrete `observations`, an input of integer indices, shape (batch,); with `logits`, no softmax at
-    the end (the agent applies it: a softmax of probabilities would be another policy).
-
+    """A keras.Model with `n_inputs` inputs and one output, so the agent can trace it; a first input taking
+    `observations`, an `output` of that shape after the batch axis (each misfit named with the shape given);
+    with `logits`, no softmax at the end (the agent applies it: a softmax of probabilities is another policy).
     A keras.Sequential made without a keras.Input has no inputs until it is first called: refused here with
-    the fix named, rather than an AttributeError from deep inside the agent.
-    """
+    the fix named, rather than an AttributeError from deep inside the agent."""
     if not isinstance(model, keras.Model):
         raise TypeError(f"the {what} must be a keras.Model, got {type(model).__name__}")
     try:
@@ -163,11 +166,9 @@ def check_model(
     except (AttributeError, ValueError):
         inputs = outputs = None
     if not inputs or not outputs:
-        fix = (
-            "start the keras.Sequential with keras.Input(shape=...)"
-            if isinstance(model, keras.Sequential)
-            else "build it functionally, keras.Model(inputs, outputs), not as a subclass of keras.Model"
-        )
+        fix = "build it functionally, keras.Model(inputs, outputs), not as a subclass of keras.Model"
+        if isinstance(model, keras.Sequential):
+            fix = "start the keras.Sequential with keras.Input(shape=...)"
         raise ValueError(f"the {what} has no defined inputs: {fix}")
     if len(inputs) != n_inputs or len(outputs) != 1:
         expected = "[observations, actions]" if n_inputs == 2 else "the observations"
@@ -181,11 +182,10 @@ def check_model(
         raise ValueError(f"the {what} gives {dtype}; end it with a float32 layer (dtype='float32')")
     if any(getattr(layer, "activity_regularizer", None) for layer in model_files.layers_of(model)):
         raise ValueError(f"the {what} has an activity_regularizer, which the updates do not add: remove it")
-    if isinstance(observations, gym.spaces.Discrete) and tuple(inputs[0].shape[1:]) != ():
-        raise ValueError(
-            f"the {what} takes inputs of shape {tuple(inputs[0].shape)}; a Discrete observation comes as its "
-            "index, a batch of shape (batch,): start it with keras.Input(shape=(), dtype='int64')"
-        )
+    if observations is not None:
+        env_checks.check_observation_input(what, tuple(inputs[0].shape[1:]), observations)
+    if output is not None and tuple(outputs[0].shape[1:]) != output:
+        raise ValueError(f"the {what} outputs shape {tuple(outputs[0].shape)}, expected {(None, *output)}")
     last = model_files.producer(outputs[0])
     while isinstance(last, keras.Model):  # a nested model's own last layer
         if not hasattr(last, "outputs"):  # a subclass with its own call(): no graph to read or to save

@@ -72,10 +72,27 @@ class RunningMoments:
     def write_into(self, models: list[keras.Model]) -> None:
         """Copy the statistics into every model's normalisation layer."""
         for model in models:
-            for layer in model.layers:
-                if isinstance(layer, keras.layers.BatchNormalization) and layer.name == NORM_LAYER:
-                    layer.moving_mean.assign(self.mean.astype(np.float32))
-                    layer.moving_variance.assign(self.var.astype(np.float32))
+            for layer in norm_layers(model):
+                layer.moving_mean.assign(self.mean.astype(np.float32))
+                layer.moving_variance.assign(self.var.astype(np.float32))
+
+
+def norm_layers(model: keras.Model) -> list[keras.layers.BatchNormalization]:
+    """The layers `RunningMoments.write_into` writes the statistics into: the model's own (not a nested
+    model's) BatchNormalization named NORM_LAYER, as `normalize_observations` makes it."""
+    return [
+        x for x in model.layers if isinstance(x, keras.layers.BatchNormalization) and x.name == NORM_LAYER
+    ]
+
+
+def check_normalizes(model: keras.Model, what: str) -> None:
+    """Refuse a model without the normalising layer when the option is on: it would act on raw observations
+    while the agent's other model (and its `hyperparameters`) normalise them."""
+    if not norm_layers(model):
+        raise ValueError(
+            f"normalize_observations=True, but the {what} has no {NORM_LAYER!r} layer, so it would see raw "
+            "observations: build it on self.observation_input(), or pass normalize_observations=False"
+        )
 
 
 class ReturnNormalizer:
