@@ -7,6 +7,7 @@ prediction (`predict`). The base owns only what is the same for all of them.
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import random
@@ -86,6 +87,11 @@ class Agent:
         super().__init_subclass__(**kwargs)
         Agent.registry[cls.__name__] = cls
 
+    def __new__(cls, *args: Any, **kwargs: Any) -> Agent:
+        """Refuse SB3's `DQN("MlpPolicy", env)` by name, not by Python's "takes 2 positional arguments"."""
+        env_checks.check_positionals(cls.__name__, args, kwargs)
+        return super().__new__(cls)
+
     def __init__(self, env: gym.Env | str, *, seed: int | None = None, **hyperparameters: Any) -> None:
         self.config = cfg.make_config(self.Config, type(self).__name__, hyperparameters)
         self.env = self._stepped_env = make_env(env)
@@ -108,6 +114,22 @@ class Agent:
         """`predict(deterministic=False)` draws from its own stream so evaluating never shifts training."""
         with users_global_streams():
             self._setup()
+
+    __new__.__signature__ = inspect.signature(__init__)  # what help() and inspect show, not (*args, **kwargs)
+
+    @property
+    def env(self) -> gym.Env:
+        """The env `learn` steps. Assigned an Env or an env id (as the constructor takes), the agent trains on
+        in it from a new episode at the next `learn`, which refuses an env of other spaces."""
+        return self._env
+
+    @env.setter
+    def env(self, env: gym.Env | str) -> None:
+        self._env = make_env(env)
+
+    def set_env(self, env: gym.Env | str) -> None:
+        """Stable-Baselines3's name for `agent.env = env`."""
+        self.env = env
 
     # ---- what subclasses provide ------------------------------------------------------------------
     @classmethod
@@ -249,7 +271,7 @@ class Agent:
             "seed": self.seed,
             "env_id": env_id(self.env),
             "env_wrappers": [w.name for w in getattr(self.env.spec, "additional_wrappers", ())],
-            **_json_kwargs(self.env),
+            **saving.env_kwargs_json(self.env),
             "observation_space": space_json.space_to_json(self.observation_space),
             "action_space": space_json.space_to_json(self.action_space),
             "num_timesteps": self.num_timesteps,
@@ -276,7 +298,8 @@ class Agent:
                 "Agent.load: call load_agent(path), or the .load(path) of the saved agent's class"
             )
         if saved != cls.__name__:
-            raise ValueError(f"the save at {folder} holds a {saved}, not a {cls.__name__}")
+            held, wanted = (("an " if name[:1] in "AEIOU" else "a ") + name for name in (saved, cls.__name__))
+            raise ValueError(f"the save at {folder} holds {held}, not {wanted}")
         bare = ""
         if env is None:
             if config.get("env_id") is None:
@@ -322,24 +345,3 @@ def read_config(folder: Path) -> dict[str, Any]:
         )
     saving.check_config_fields(folder, config)
     return config
-
-
-def _json_kwargs(env: gym.Env) -> dict[str, Any]:
-    """The env's make() keyword arguments, kept so `load_agent(path)` can remake the same env, and the
-    names of those JSON cannot hold (an object, a function), for which a load must be given the env."""
-    spec = getattr(env, "spec", None)
-    kwargs = dict(spec.kwargs) if spec is not None else {}
-    kwargs.pop("render_mode", None)
-    # make(id, max_episode_steps=N) keeps N in the spec, not in its kwargs: without it a load would train
-    # and evaluate on the registered time limit instead.
-    registered = gym.registry.get(spec.id) if spec is not None else None
-    if registered is not None and spec.max_episode_steps != registered.max_episode_steps:
-        kwargs["max_episode_steps"] = spec.max_episode_steps
-    kept, unsaved = {}, []
-    for name, value in kwargs.items():
-        try:
-            kept[name] = saving.plain_json(value)
-        except TypeError:  # unless the registration's own (a function survives gym.make's deep copy)
-            if registered is None or registered.kwargs.get(name) is not value:
-                unsaved.append(name)
-    return {"env_kwargs": kept, "env_kwargs_unsaved": unsaved}

@@ -25,6 +25,28 @@ def check_count(name: str, value: Any) -> int:
     return int(value)
 
 
+SB3_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
+
+
+def check_positionals(owner: str, args: tuple[Any, ...], kwargs: dict[str, Any]) -> None:
+    """An agent takes its env alone by position (`Agent(env, *, seed=None, **hyperparameters)`): SB3's
+    `DQN("MlpPolicy", env)` is refused naming its policy string, where Python's error would only count."""
+    policy = (
+        args[0] if args and isinstance(args[0], str) and args[0] in SB3_POLICIES else kwargs.get("policy")
+    )
+    if policy is not None:
+        raise TypeError(
+            f"{owner}({policy!r}, env): Stable-Baselines3's policy string has no place here: pass the env "
+            f"alone, {owner}(env, seed=..., **hyperparameters), and set the network with hidden= and "
+            "activation= or by overriding build_* in a subclass"
+        )
+    if len(args) > 1:
+        raise TypeError(
+            f"{owner} takes the env as its one positional argument, got {len(args)}: pass seed= and "
+            "hyperparameters by name"
+        )
+
+
 def check_space(owner: str, what: str, space: gym.Space, *kinds: type[gym.Space]) -> None:
     """Refuse a space an agent cannot handle, naming it: "DQN needs a Discrete action space, got ...".
 

@@ -18,6 +18,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from agents import space_json
@@ -274,6 +275,27 @@ def saved_env_kwargs(folder: Path, config: dict[str, Any]) -> dict[str, Any]:
             f"({', '.join(map(str, unsaved))}): pass that env to load it"
         )
     return dict(config.get("env_kwargs", {}))
+
+
+def env_kwargs_json(env: gym.Env) -> dict[str, Any]:
+    """The env's make() keyword arguments, kept so `load_agent(path)` can remake the same env, and the
+    names of those JSON cannot hold (an object, a function), for which a load must be given the env."""
+    spec = getattr(env, "spec", None)
+    kwargs = dict(spec.kwargs) if spec is not None else {}
+    kwargs.pop("render_mode", None)
+    # make(id, max_episode_steps=N) keeps N in the spec, not in its kwargs: without it a load would train
+    # and evaluate on the registered time limit instead.
+    registered = gym.registry.get(spec.id) if spec is not None else None
+    if registered is not None and spec.max_episode_steps != registered.max_episode_steps:
+        kwargs["max_episode_steps"] = spec.max_episode_steps
+    kept, unsaved = {}, []
+    for name, value in kwargs.items():
+        try:
+            kept[name] = plain_json(value)
+        except TypeError:  # unless the registration's own (a function survives gym.make's deep copy)
+            if registered is None or registered.kwargs.get(name) is not value:
+                unsaved.append(name)
+    return {"env_kwargs": kept, "env_kwargs_unsaved": unsaved}
 
 
 def read_json(path: Path) -> dict[str, Any]:

@@ -9,7 +9,17 @@ import numpy as np
 import pytest
 
 import agents
-from agents import TD3, Agent, QLearning, Sarsa, TabularActorCritic, evaluate, load_agent, make_agent
+from agents import (
+    TD3,
+    Agent,
+    ExpectedSarsa,
+    QLearning,
+    Sarsa,
+    TabularActorCritic,
+    evaluate,
+    load_agent,
+    make_agent,
+)
 from agents.config import parse_value
 from agents.tabular.td_control import TDConfig
 
@@ -171,6 +181,11 @@ def test_a_save_whose_spaces_do_not_fit_the_env_is_refused(tmp_path) -> None:
         QLearning.load(tmp_path / "s", env=small)
     with pytest.raises(ValueError, match="holds a QLearning, not a Sarsa"):
         Sarsa.load(tmp_path / "s")
+    with pytest.raises(ValueError, match="holds a QLearning, not an ExpectedSarsa"):  # was "a ExpectedSarsa"
+        ExpectedSarsa.load(tmp_path / "s")
+    ExpectedSarsa(MAZE, seed=906).learn(10).save(tmp_path / "e")
+    with pytest.raises(ValueError, match="holds an ExpectedSarsa, not a QLearning"):
+        QLearning.load(tmp_path / "e")
 
 
 def test_load_remakes_the_env_of_the_save_with_its_map(tmp_path) -> None:

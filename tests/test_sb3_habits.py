@@ -2,10 +2,14 @@
 
 Found by an SB3 user's audit: a callback returning numpy's False did not stop, an SB3 callback object failed
 only after the first episode, predict(obs, state) acted at random, and `agent.env = other` was used by DQN
-but silently ignored by ActorCritic (which went on stepping copies of the old env).
+but silently ignored by ActorCritic (which went on stepping copies of the old env). A second audit: SB3's
+policy string gave Python's count of positional arguments, `agent.env = "CartPole-v1"` (an id) failed at the
+next learn(), and SB3's `set_env` was missing.
 """
 
 from __future__ import annotations
+
+import inspect
 
 import gymnasium as gym
 import numpy as np
@@ -58,6 +62,44 @@ def test_an_env_assigned_to_the_agent_is_the_one_it_trains_on(cls) -> None:
     with pytest.raises(ValueError, match="the agent's observation space .* does not fit the env's"):
         agent.learn(10)
     assert agent.env is trained_on  # not left on the refused env, which a save would then record
+
+
+@pytest.mark.parametrize("cls", [DQN, ActorCritic])
+def test_an_env_id_assigned_or_set_with_set_env_is_taken_as_the_constructor_takes_it(cls) -> None:
+    """`agent.env = "CartPole-v1"` failed at the next learn() ('str' object has no attribute
+    'observation_space'); SB3's `set_env` did not exist."""
+    agent = cls(gym.make("CartPole-v1", max_episode_steps=5), seed=907).learn(100)
+    agent.env = "CartPole-v1"  # its registered limit of 500 steps
+    assert isinstance(agent.env, gym.Env) and agent.env.spec.max_episode_steps == 500
+    before = len(agent.episode_returns)
+    agent.learn(300)
+    assert max(agent.episode_lengths[before:]) > 5
+    short = gym.make("CartPole-v1", max_episode_steps=5)
+    agent.set_env(short)
+    assert agent.env is short
+    before = len(agent.episode_returns)
+    agent.learn(100)
+    assert agent.episode_lengths[before:] and max(agent.episode_lengths[before:]) <= 5
+    agent.set_env("MountainCar-v0")
+    with pytest.raises(ValueError, match="the agent's observation space .* does not fit the env's"):
+        agent.learn(10)
+    assert agent.env is short
+
+
+@pytest.mark.parametrize("cls", [DQN, ActorCritic, QLearning])
+def test_sb3s_policy_string_is_refused_naming_it(cls) -> None:
+    """`DQN("MlpPolicy", "CartPole-v1")` gave "Agent.__init__() takes 2 positional arguments but 3 were
+    given"; the signature help() shows is still the contract's."""
+    name = cls.__name__
+    with pytest.raises(
+        TypeError, match=rf"{name}\('MlpPolicy', env\): Stable-Baselines3's policy string has no"
+    ):
+        cls("MlpPolicy", "CartPole-v1")
+    with pytest.raises(TypeError, match=r"policy string has no place here: pass the env alone"):
+        cls("CnnPolicy", env="CartPole-v1")
+    with pytest.raises(TypeError, match=rf"{name} takes the env as its one positional argument, got 2"):
+        cls("FrozenLake-v1", 908)  # a seed by position
+    assert list(inspect.signature(cls).parameters) == ["env", "seed", "hyperparameters"]  # help() shows it
 
 
 def test_a_load_that_cannot_use_the_bare_env_says_to_pass_the_wrapped_one(tmp_path) -> None:
