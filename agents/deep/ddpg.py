@@ -177,17 +177,7 @@ class DDPG(OffPolicyAgent):
         # are the only actions the critic ever saw (TD3 clips its smoothed ones anyway; SB3's tanh bounds).
         self._clip_target_actions = not bounds.is_bounded(self.actor, self._low, self._high)
         self._update = tf.function(self._update_step, input_signature=self._batch_signature())
-        self._concrete_update: Any = None
-
-    def _run_update(self, *inputs: np.ndarray) -> dict[str, Any]:
-        """The traced update, called as its concrete function (traced on the first call).
-
-        That skips tf.function's matching of the arguments against its signature, about 1 ms a call on a
-        loaded machine: TD3 on Pendulum with (64, 64) networks took 197 against 162 env steps/s.
-        """
-        if self._concrete_update is None:
-            self._concrete_update = self._update.get_concrete_function()
-        return self._concrete_update(*inputs)
+        self._concrete_update = None
 
     # ---- training -------------------------------------------------------------------------------------
     def td_targets(self, rewards: tf.Tensor, next_obs: tf.Tensor, terminated: tf.Tensor) -> tf.Tensor:

@@ -20,7 +20,7 @@ import tensorflow as tf
 from agents import config as cfg
 from agents import saving
 from agents.config import linear_schedule
-from agents.deep import model_files, networks
+from agents.deep import graph_calls, model_files, networks
 from agents.deep.off_policy import OffPolicyAgent
 from agents.env_checks import check_space
 from agents.replay import Batch
@@ -166,10 +166,10 @@ class DQN(OffPolicyAgent):
 
     def _compile(self) -> None:
         self._update = tf.function(self._update_step, input_signature=self._batch_signature())
+        self._concrete_update = None
         online, target = self.q_network, self.target_networks["q_network"]
-        self._sync_target = tf.function(
-            lambda: networks.polyak_update(online.weights, target.weights, self.config.tau)
-        )
+        sync = tf.function(lambda: networks.polyak_update(online.weights, target.weights, self.config.tau))
+        self._sync_target = graph_calls.concrete(sync)  # no retracing warning in a loop over seeds
 
     @property
     def epsilon(self) -> float:
@@ -206,7 +206,7 @@ class DQN(OffPolicyAgent):
 
     def _update_block(self, batch: Batch) -> dict[str, Any]:
         self._target_stale = True
-        return self._update(*batch)
+        return self._run_update(*batch)
 
     def _after_step(self) -> None:
         # A copy (tau 1) of a network that has not trained since the last one changes nothing, so it is

@@ -49,3 +49,22 @@ def without_grappler(fn: Callable[..., Any]) -> Callable[..., Any]:
             ctx.function_call_options = saved
 
     return call
+
+
+def concrete(fn: Any) -> Callable[..., Any]:
+    """A tf.function of fixed signature (or of no arguments), called as its concrete function, traced at the
+    first call: the same graph, past tf.function's argument matching and its retracing detector.
+
+    Why: the detector counts traces by the Python function traced, and every agent traces its own
+    tf.function of one function, so in a loop over seeds a function called rarely (DQN's target sync) logged
+    "5 out of the last 5 calls ... triggered tf.function retracing" from the fifth agent on.
+    """
+    traced = None
+
+    def call(*args: Any) -> Any:
+        nonlocal traced
+        if traced is None:
+            traced = fn.get_concrete_function()
+        return traced(*args)
+
+    return call
