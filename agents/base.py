@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents import config as cfg
-from agents import env_checks, saving, space_json
+from agents import env_args, env_checks, saving, space_json
 from agents.env_checks import check_count
 
 try:
@@ -271,7 +271,7 @@ class Agent:
             "seed": self.seed,
             "env_id": env_id(self.env),
             "env_wrappers": [w.name for w in getattr(self.env.spec, "additional_wrappers", ())],
-            **saving.env_kwargs_json(self.env),
+            **env_args.env_kwargs_json(self.env),
             "observation_space": space_json.space_to_json(self.observation_space),
             "action_space": space_json.space_to_json(self.action_space),
             "num_timesteps": self.num_timesteps,
@@ -304,7 +304,7 @@ class Agent:
         if env is None:
             if config.get("env_id") is None:
                 raise ValueError(f"the save at {folder} names no env id: pass env=")
-            env = make_env(config["env_id"], **saving.saved_env_kwargs(folder, config))
+            env = make_env(config["env_id"], **env_args.saved_env_kwargs(folder, config))
             if config.get("env_wrappers"):  # a user's: their classes and state are not in the save
                 bare = f"inside wrappers {config['env_wrappers']}, which a load without env= does not rebuild"
         env = make_env(env)

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 
-from agents import saving
+from agents import env_args, saving
 from agents.base import read_config
 from agents.evaluation import evaluate, has_time_limit
 from agents.registry import agent_name
@@ -107,7 +107,7 @@ def evaluate_save(
         saved = (
             config.get("env_kwargs", {})
             if unsaved <= kwargs.keys()
-            else saving.saved_env_kwargs(save, config)
+            else env_args.saved_env_kwargs(save, config)
         )
         kwargs = with_saved_env_kwargs(dict(saved), kwargs)  # then the user's
     eval_env = make_env(env_id, kwargs)
