@@ -67,8 +67,8 @@ class DQNConfig:
     max_grad_norm: float | None = 10.0
     """Clip the global gradient norm to this; None does not clip."""
     scale_observations: bool = False
-    """Map each observation feature from the Box's finite bounds to [-1, 1] in the Q-network's first layer
-    (`networks.scaled_to_bounds`). Tried for MountainCar and in no preset: bench/tuning_dqn.md."""
+    """Map each observation feature from the Box's finite bounds to [-1, 1] in the default build_q_network's
+    first layer (`networks.scaled_to_bounds`; an override builds its own). No preset: bench/tuning_dqn.md."""
 
     def check(self, name: str) -> None:
         """Raise ValueError naming the agent (`name`) and the first value out of range."""
