@@ -29,21 +29,14 @@ SB3_POLICIES = frozenset({"MlpPolicy", "CnnPolicy", "MultiInputPolicy"})
 
 
 def check_positionals(owner: str, args: tuple[Any, ...], kwargs: dict[str, Any]) -> None:
-    """An agent takes its env alone by position (`Agent(env, *, seed=None, **hyperparameters)`): SB3's
-    `DQN("MlpPolicy", env)` is refused naming its policy string, where Python's error would only count."""
-    policy = (
-        args[0] if args and isinstance(args[0], str) and args[0] in SB3_POLICIES else kwargs.get("policy")
-    )
-    if policy is not None:
+    """SB3's `DQN("MlpPolicy", env)` is refused naming its policy string, where Python's error would only
+    count the arguments (a subclass's own positional parameters are its business)."""
+    env_follows = len(args) > 1 or "env" in kwargs
+    if env_follows and isinstance(args[0], str) and args[0] in SB3_POLICIES:
         raise TypeError(
-            f"{owner}({policy!r}, env): Stable-Baselines3's policy string has no place here: pass the env "
+            f"{owner}({args[0]!r}, env): Stable-Baselines3's policy string has no place here: pass the env "
             f"alone, {owner}(env, seed=..., **hyperparameters), and set the network with hidden= and "
             "activation= or by overriding build_* in a subclass"
-        )
-    if len(args) > 1:
-        raise TypeError(
-            f"{owner} takes the env as its one positional argument, got {len(args)}: pass seed= and "
-            "hyperparameters by name"
         )
 
 

@@ -61,6 +61,8 @@ def ours(
     common.pin_threads("tf", threads)
     import tensorflow as tf
 
+    from agents.deep import graph_calls
+
     dtype_policy, _, xla = variant.partition("-")
     agent = _our_agent(algo, env, seed, dtype_policy, **(overrides or {}))
     if xla:
@@ -68,7 +70,7 @@ def ours(
         agent._update = tf.function(
             update.python_function, input_signature=update.input_signature, jit_compile=True
         )
-        agent._concrete_update = None
+        agent._run_update = graph_calls.concrete(agent._update)
     agent.learn(WARMUP)
     started, cpu = time.perf_counter(), time.process_time()
     agent.learn(steps)

@@ -21,11 +21,14 @@ import dataclasses
 import json
 import os
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 
+from agents import saving
+from agents.base import read_config
 from agents.registry import AGENTS
 from experiment import sweep
 from experiment.inputs import (
@@ -61,7 +64,8 @@ ZOO_FLAGS = {
 class Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line and no usage block: the contract's bad-input shape
         if message.startswith("unrecognized arguments:"):
-            zoo = [f"rl-zoo3's {f} here: {ours}" for f, ours in ZOO_FLAGS.items() if f in message.split()]
+            given = {word.split("=")[0] for word in message.split()}  # --hyperparams=... too
+            zoo = [f"rl-zoo3's {f} here: {ours}" for f, ours in ZOO_FLAGS.items() if f in given]
             message += f" ({'; '.join(zoo)})" if zoo else ""
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
@@ -206,9 +210,21 @@ def resume_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbo
         raise UsageError(f"{run} is a finished run of the sweep in {above}: copy it out to train it on")
     if args.timesteps is None:
         raise UsageError("--resume needs --timesteps N, the number of steps to add")
+    if args.stop_when_solved:
+        _refuse_unsolvable(read_config(saving.resolve_save(args.resume, quiet=True)).get("env_id"))
     return resume_run(
         args.resume, args.timesteps, out=args.out, progress=progress, verbose=verbose, **_settings(args)
     )
+
+
+def _refuse_unsolvable(env: str | None) -> None:
+    """--stop-when-solved asked for by name, on an env without a reward threshold, would never stop (a save's
+    env of no registered id has none either)."""
+    if env is not None:
+        check_env_id(env)
+    if env is None or gym.spec(registered_id(env)).reward_threshold is None:
+        name = env or "the save's env"
+        raise UsageError(f"--stop-when-solved needs a reward threshold, and {name} has none")
 
 
 def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbose: bool) -> dict[str, Any]:
@@ -218,10 +234,8 @@ def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbos
         raise UsageError(f"--map is a RobotMaze-v0 map file, not an argument of {env}: --set env.KEY=VALUE")
     if args.grid and args.seeds is None:
         raise UsageError("--grid goes only with --seeds (a sweep): --seeds 0 for one seed")
-    if args.stop_when_solved:  # asked for by name: on an env without a reward threshold it would never stop
-        check_env_id(env)
-        if gym.spec(registered_id(env)).reward_threshold is None:
-            raise UsageError(f"--stop-when-solved needs a reward threshold, and {env} has none")
+    if args.stop_when_solved:
+        _refuse_unsolvable(env)
     if args.seeds is not None:
         refuse({"--seed": args.seed}, "cannot be used with --seeds")
         seeds = parse_seeds(args.seeds)
@@ -238,7 +252,18 @@ def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbos
     return start_run(spec, args.out, progress=progress, verbose=verbose)
 
 
+def _one_line(message: Warning | str, *_: Any, **__: Any) -> None:
+    """A warning as train.py's errors are: one line, not Python's file:line and source line."""
+    print(f"train.py: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
+    with warnings.catch_warnings():  # restored when main returns (tests call it in-process)
+        warnings.showwarning = _one_line
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     progress = not args.no_progress and (sys.stderr.isatty() or not args.json)
     verbose = not args.json or sys.stdout.isatty()

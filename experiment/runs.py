@@ -122,7 +122,7 @@ def check_empty(out: Path) -> None:
     if out.is_dir() and folder_lock.entries(out):
         if never_saved(out):
             raise UsageError(f"{out} {NEVER_SAVED}")
-        ours = (out / "run.json").is_file() or (out / "config.json").is_file()  # a run folder or a save
+        ours = any((out / name).is_file() for name in ("run.json", "config.json", "sweep.json"))
         resume = f", or --resume {out}" if ours else ""
         raise UsageError(f"{out} already exists and is not empty: choose a new --out{resume}")
 

@@ -9,6 +9,7 @@ with `Checks(checkpoint_every=N)`, checkpoint/ (the latest periodic save).
 
 from __future__ import annotations
 
+import shlex
 import sys
 import time
 from collections.abc import Callable
@@ -156,10 +157,11 @@ def learn_with_checks(
         agent.save(folder / "checkpoint")
         if on_checkpoint is not None:
             on_checkpoint()
-        left = f"--timesteps {end - agent.num_timesteps}"  # the rest of this command's steps
+        left = end - agent.num_timesteps  # the rest of this command's steps (none in its last evaluation)
+        then = f"go on with: python train.py --resume {shlex.quote(str(folder))} --timesteps {left}"
         print(
             f"\ninterrupted at step {agent.num_timesteps}: saved {folder / 'checkpoint'}; "
-            f"go on with: python train.py --resume {folder} {left}",
+            f"{then if left > 0 else 'its budget was done'}",
             file=sys.stderr,
         )
         raise

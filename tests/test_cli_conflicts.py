@@ -79,6 +79,7 @@ def test_a_resume_that_could_never_stop_when_solved_is_refused(tmp_path: Path, c
     [
         (["--hyperparams", "gamma:0.9"], "(rl-zoo3's --hyperparams here: --set KEY=VALUE)"),
         (["-f", "logs", "--env-kwargs", "slip:0.1"], "(rl-zoo3's --env-kwargs here: --set env.KEY=VALUE; "),
+        (["--hyperparams=gamma:0.9"], "(rl-zoo3's --hyperparams here: --set KEY=VALUE)"),
         (["--bogus"], "unrecognized arguments: --bogus (see --help)"),
     ],
 )
@@ -89,3 +90,15 @@ def test_rl_zoo3_flags_we_spell_otherwise_are_named(
         main([*MAZE, *flags, "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err.strip().splitlines()
     assert stop.value.code == 2 and len(err) == 1 and says in err[0], err
+
+
+def test_a_resume_asked_to_stop_when_solved_on_an_env_without_a_threshold_is_refused(tmp_path, capsys):
+    """As a new run is: RobotMaze-v0 has no reward threshold, so the resume would never stop."""
+    out = tmp_path / "run"
+    assert main([*MAZE, "--eval-every", "500", "--out", str(out)]) == 0
+    before = sorted((p, p.stat().st_mtime_ns) for p in out.rglob("*"))
+    capsys.readouterr()
+    assert main(["--resume", str(out), "--timesteps", "500", "--stop-when-solved"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["train.py: error: --stop-when-solved needs a reward threshold, and RobotMaze-v0 has none"]
+    assert sorted((p, p.stat().st_mtime_ns) for p in out.rglob("*")) == before

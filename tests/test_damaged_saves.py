@@ -86,9 +86,10 @@ def test_a_damaged_model_save_is_named_when_the_checkpoint_is_played(
     warning = (
         re.escape(f"{run}/model/{says}") + ".*" + re.escape(f"; using {run}/checkpoint (step 2000) instead")
     )
-    with pytest.warns(UserWarning, match=f"^{warning}$"):
-        assert main(["--evaluate", str(run), "--episodes", "1", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["num_timesteps"] == 2000
+    assert main(["--evaluate", str(run), "--episodes", "1", "--json"]) == 0
+    out, err = capsys.readouterr()  # the warning in one line, as train.py's errors are
+    assert re.fullmatch(f"train.py: warning: {warning}\n", err), err
+    assert json.loads(out.strip().splitlines()[-1])["num_timesteps"] == 2000
     before = files(run)
     line = refused(capsys, "--resume", str(run), "--timesteps", "500")  # its files would go with a save
     assert f"cannot save to {run}/model: it " + refusal.replace("MODEL", str(run / "model")) in line

@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import pytest
-
 from experiment.cli import main
 
 TRAIN = ["--agent", "tabular-actor-critic", "--env", "RobotMaze-v0", "--timesteps", "3000", "--no-progress"]
@@ -42,8 +40,12 @@ def test_a_run_on_an_env_with_no_time_limit_finishes_its_evaluations(tmp_path: P
     periodic evaluation. Every evaluation now cuts at 10,000 steps and says so."""
     run = ["--agent", "q-learning", "--env", "CliffWalking-v1", "--timesteps", "1000", "--seed", "900"]
     run += ["--eval-every", "500", "--eval-episodes", "1", "--episodes", "2", "--no-progress", "--json"]
-    with pytest.warns(UserWarning, match="no time limit, and episodes are cut at 10000 steps"):
-        assert main([*run, "--out", str(tmp_path / "run")]) == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["returns"] == [-10_000.0] * 2
-    with pytest.warns(UserWarning, match="cut at 10000 steps"):
-        assert _evaluate(capsys, str(tmp_path / "run"))["returns"] == [-10_000.0] * 5
+    said = "train.py: warning: evaluate: the env has no time limit, and episodes are cut at 10000 steps"
+    assert main([*run, "--out", str(tmp_path / "run")]) == 0
+    out, err = capsys.readouterr()  # one line a warning, as train.py's errors are
+    assert json.loads(out.strip().splitlines()[-1])["returns"] == [-10_000.0] * 2
+    assert err.splitlines() and all(line.startswith(said) for line in err.splitlines()), err
+    assert main(["--evaluate", str(tmp_path / "run"), "--episodes", "5", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out.strip().splitlines()[-1])["returns"] == [-10_000.0] * 5
+    assert len(err.splitlines()) == 1 and err.startswith(said), err

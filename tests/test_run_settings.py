@@ -152,7 +152,10 @@ def test_ctrl_c_keeps_a_checkpoint_and_says_how_to_go_on(tmp_path):
     args = [sys.executable, str(train), "--agent", "q-learning", "--env", "RobotMaze-v0", "--out", str(out)]
     args += ["-n", str(budget), "--eval-every", "0", "--checkpoint-every", str(budget), "--no-progress"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120  # a bound on the wait, not a timing
     while not (out / "metrics.csv").exists() or (out / "metrics.csv").stat().st_size < 2000:  # training
+        if time.monotonic() > deadline:
+            proc.kill()
         assert proc.poll() is None, proc.stderr.read()
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)

@@ -97,9 +97,30 @@ def test_sb3s_policy_string_is_refused_naming_it(cls) -> None:
         cls("MlpPolicy", "CartPole-v1")
     with pytest.raises(TypeError, match=r"policy string has no place here: pass the env alone"):
         cls("CnnPolicy", env="CartPole-v1")
-    with pytest.raises(TypeError, match=rf"{name} takes the env as its one positional argument, got 2"):
-        cls("FrozenLake-v1", 908)  # a seed by position
     assert list(inspect.signature(cls).parameters) == ["env", "seed", "hyperparameters"]  # help() shows it
+
+
+def test_a_subclass_keeps_its_own_positional_parameters_and_a_policy_field(tmp_path) -> None:
+    """The policy-string check runs before any __init__: it must leave a subclass's own signature alone,
+    and a hyperparameter named `policy` of a subclass's Config (passed back by its load)."""
+    import dataclasses
+
+    @dataclasses.dataclass
+    class WithPolicy(QLearning.Config):
+        policy: str = "greedy"
+
+    class PositionalQ(QLearning):
+        Config = WithPolicy
+
+        def __init__(self, env, rate, **kwargs) -> None:  # rate by position, as its author chose
+            super().__init__(env, learning_rate=rate, **kwargs)
+
+    class PolicyFieldQ(QLearning):
+        Config = WithPolicy
+
+    assert PositionalQ("FrozenLake-v1", 0.25, seed=908).config.learning_rate == 0.25
+    PolicyFieldQ("FrozenLake-v1", seed=908, policy="soft").learn(50).save(tmp_path / "p")
+    assert PolicyFieldQ.load(tmp_path / "p").config.policy == "soft"
 
 
 def test_a_load_that_cannot_use_the_bare_env_says_to_pass_the_wrapped_one(tmp_path) -> None:

@@ -251,3 +251,11 @@ def test_a_grid_over_map_files_gives_each_map_one_folder_under_out(tmp_path) -> 
     assert proc.returncode == 0 and f"3 of 3 runs already finished in {out}" in proc.stderr, proc.stderr
     first = json.loads((out / "summary.json").read_text())["seeds"][0]
     assert Path(first["out"]) == legacy and first["mean_return"] == summary["seeds"][0]["mean_return"]
+
+
+def test_a_new_sweep_into_a_sweeps_folder_is_offered_its_resume(local_sweep) -> None:
+    _, out = local_sweep
+    proc = train(*MAZE_RUN, "--seeds", "0-1", "--out", str(out))
+    assert proc.returncode == 2 and proc.stderr.splitlines() == [
+        f"train.py: error: {out} already exists and is not empty: choose a new --out, or --resume {out}"
+    ], proc.stderr

@@ -25,7 +25,7 @@ import tensorflow as tf
 
 from agents import config as cfg
 from agents.config import linear_schedule
-from agents.deep import bounds, networks
+from agents.deep import bounds, graph_calls, networks
 from agents.deep.noise import make_noise
 from agents.deep.off_policy import OffPolicyAgent
 from agents.env_checks import check_space
@@ -177,7 +177,7 @@ class DDPG(OffPolicyAgent):
         # are the only actions the critic ever saw (TD3 clips its smoothed ones anyway; SB3's tanh bounds).
         self._clip_target_actions = not bounds.is_bounded(self.actor, self._low, self._high)
         self._update = tf.function(self._update_step, input_signature=self._batch_signature())
-        self._concrete_update = None
+        self._run_update = graph_calls.concrete(self._update)
 
     # ---- training -------------------------------------------------------------------------------------
     def td_targets(self, rewards: tf.Tensor, next_obs: tf.Tensor, terminated: tf.Tensor) -> tf.Tensor:

@@ -166,7 +166,7 @@ class DQN(OffPolicyAgent):
 
     def _compile(self) -> None:
         self._update = tf.function(self._update_step, input_signature=self._batch_signature())
-        self._concrete_update = None
+        self._run_update = graph_calls.concrete(self._update)
         online, target = self.q_network, self.target_networks["q_network"]
         sync = tf.function(lambda: networks.polyak_update(online.weights, target.weights, self.config.tau))
         self._sync_target = graph_calls.concrete(sync)  # no retracing warning in a loop over seeds

@@ -55,9 +55,11 @@ def concrete(fn: Any) -> Callable[..., Any]:
     """A tf.function of fixed signature (or of no arguments), called as its concrete function, traced at the
     first call: the same graph, past tf.function's argument matching and its retracing detector.
 
-    Why: the detector counts traces by the Python function traced, and every agent traces its own
-    tf.function of one function, so in a loop over seeds a function called rarely (DQN's target sync) logged
-    "5 out of the last 5 calls ... triggered tf.function retracing" from the fifth agent on.
+    Why: the argument matching costs about 1 ms a call on a loaded machine (TD3 on Pendulum with (64, 64)
+    networks took 197 against 162 env steps/s), and the detector counts traces by the Python function
+    traced: every agent traces its own tf.function of one function, so in a loop over seeds a function
+    called rarely (DQN's target sync) logged "5 out of the last 5 calls ... triggered tf.function retracing"
+    from the fifth agent on. The off-policy agents call their update so (`_run_update`, made in `_compile`).
     """
     traced = None
 

@@ -37,8 +37,6 @@ class OffPolicyAgent(Agent):
     """Online network attribute -> the method that builds it (e.g. {"q_network": "build_q_network"})."""
     acting_network: ClassVar[str] = ""
     """The network `predict` and exploration run (through the fast numpy path where it applies)."""
-    _concrete_update: Any = None
-    """`_update`'s concrete function, once `_run_update` has traced it."""
 
     # ---- setup ----------------------------------------------------------------------------------------
     def _setup(self) -> None:
@@ -111,18 +109,6 @@ class OffPolicyAgent(Agent):
             return tf.TensorSpec(block + array.shape[1:], tf.as_dtype(array.dtype))
 
         return [spec(getattr(buffer, name)) for name in Batch._fields]
-
-    def _run_update(self, *inputs: np.ndarray) -> dict[str, Any]:
-        """The traced update `self._update`, called as its concrete function (traced on the first call).
-
-        That skips tf.function's matching of the arguments against its signature, about 1 ms a call on a
-        loaded machine (TD3 on Pendulum with (64, 64) networks took 197 against 162 env steps/s), and its
-        retracing detector, which counts every agent's first trace as a retrace of one function
-        (`graph_calls.concrete`). `_compile` sets `self._concrete_update = None` with each new `_update`.
-        """
-        if self._concrete_update is None:
-            self._concrete_update = self._update.get_concrete_function()
-        return self._concrete_update(*inputs)
 
     def _explore(self, obs: np.ndarray) -> np.ndarray | int:
         """The action to take in training (as stored in the buffer)."""

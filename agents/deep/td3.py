@@ -19,7 +19,7 @@ import numpy as np
 import tensorflow as tf
 
 from agents import config as cfg
-from agents.deep import networks
+from agents.deep import graph_calls, networks
 from agents.deep.ddpg import DDPG, DDPGConfig
 from agents.replay import Batch
 
@@ -60,7 +60,7 @@ class TD3(DDPG):
         smoothing = tf.TensorSpec((c.gradient_steps, c.batch_size, *self.action_space.shape), tf.float32)
         self._actor_loss = tf.Variable(0.0, trainable=False, name="actor_loss")
         self._update = tf.function(self._update_step, input_signature=[*self._batch_signature(), smoothing])
-        self._concrete_update = None
+        self._run_update = graph_calls.concrete(self._update)
 
     # ---- training -------------------------------------------------------------------------------------
     def td_targets(
