@@ -59,7 +59,21 @@ def policy_evaluation(
 
     `policy` is an action per state (shape (S,)) or action probabilities per state (shape (S, A)).
     """
-    gamma = _check_gamma(gamma)
+    sweep = _policy_sweep(env, policy, _check_gamma(gamma))
+    return _fixed_point(sweep, len(np.asarray(policy)), tol, max_iter, "policy evaluation")
+
+
+def horizon_return(env: Any, policy: Any, horizon: int) -> np.ndarray:
+    """Expected undiscounted return of `policy` from every state within `horizon` steps: what the mean of
+    episodes cut by a time limit of `horizon` estimates (`horizon` backward sweeps from V = 0)."""
+    sweep, v = _policy_sweep(env, policy, 1.0), np.zeros(len(np.asarray(policy)))
+    for _ in range(int(horizon)):
+        v = sweep(v)
+    return v
+
+
+def _policy_sweep(env: Any, policy: Any, gamma: float) -> Any:
+    """The Bellman sweep of `policy`, an action per state (shape (S,)) or action probabilities (S, A)."""
     prob, nxt, rew, cont = _dense_model(env)
     n_states, n_actions = prob.shape[:2]
     pi = np.asarray(policy)
@@ -70,8 +84,7 @@ def policy_evaluation(
     pi = pi[:, :, None]
     expected_reward = (pi * prob * rew).sum(axis=(1, 2))
     weight = gamma * pi * prob * cont
-    sweep = lambda v: expected_reward + (weight * v[nxt]).sum(axis=(1, 2))  # noqa: E731
-    return _fixed_point(sweep, n_states, tol, max_iter, "policy evaluation")
+    return lambda v: expected_reward + (weight * v[nxt]).sum(axis=(1, 2))
 
 
 def _fixed_point(sweep: Any, n_states: int, tol: float, max_iter: int, what: str) -> np.ndarray:

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs
+from agents.evaluation import has_time_limit
 
 TOLERANCE = 1e-6
 """A gap below this is the optimum (both values come from sweeps run to 1e-10)."""
@@ -24,16 +25,10 @@ CHUNK = 1024
 """States asked of `predict` at a time: a deep agent one-hot encodes each, a (chunk, states) array."""
 
 
-def exact_check(agent: Any, env: gym.Env) -> dict[str, Any] | None:
-    """{gamma, optimal_value, greedy_value, gap, optimal} at the env's start, or None without a model.
-
-    Values are discounted with the agent's own gamma (the objective it learns), weighted by the env's start
-    distribution. None when the env has no `P` table, its spaces are not Discrete, or gamma is 1 (a greedy
-    policy that loops would have no finite value).
-    """
+def _model(agent: Any, env: gym.Env, gamma: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(greedy action per state, start distribution), or None where the env has no usable model."""
     base = env.unwrapped
     obs_space, act_space = base.observation_space, base.action_space
-    gamma = float(getattr(getattr(agent, "config", None), "gamma", 0.99))
     if not (
         isinstance(getattr(base, "P", None), dict)
         and isinstance(obs_space, gym.spaces.Discrete)
@@ -50,7 +45,25 @@ def exact_check(agent: Any, env: gym.Env) -> dict[str, Any] | None:
     if start is None:  # no start distribution: the first state, as toy-text envs number their start
         start = np.zeros(n_states)
         start[0] = 1.0
-    start = np.asarray(start, np.float64)
+    return greedy, np.asarray(start, np.float64)
+
+
+def _gamma(agent: Any) -> float:
+    return float(getattr(getattr(agent, "config", None), "gamma", 0.99))
+
+
+def exact_check(agent: Any, env: gym.Env) -> dict[str, Any] | None:
+    """{gamma, optimal_value, greedy_value, gap, optimal} at the env's start, or None without a model.
+
+    Values are discounted with the agent's own gamma (the objective it learns), weighted by the env's start
+    distribution. None when the env has no `P` table, its spaces are not Discrete, or gamma is 1 (a greedy
+    policy that loops would have no finite value).
+    """
+    gamma = _gamma(agent)
+    model = _model(agent, env, gamma)
+    if model is None:
+        return None
+    greedy, start = model
     optimal = float(start @ envs.solve(env, gamma=gamma)[0])
     value = float(start @ envs.policy_evaluation(env, greedy, gamma=gamma))
     gap = optimal - value
@@ -61,6 +74,17 @@ def exact_check(agent: Any, env: gym.Env) -> dict[str, Any] | None:
         "gap": gap,
         "optimal": bool(gap < TOLERANCE),
     }
+
+
+def greedy_episode_return(agent: Any, env: gym.Env) -> float | None:
+    """The greedy policy's expected episode return (undiscounted, within the env's time limit): the exact
+    value a mean of evaluation episodes estimates. None without a model or a time limit."""
+    limit = getattr(getattr(env, "spec", None), "max_episode_steps", None)
+    model = _model(agent, env, _gamma(agent))
+    if model is None or limit is None or not has_time_limit(env):
+        return None
+    greedy, start = model
+    return float(start @ envs.horizon_return(env, greedy, limit))
 
 
 def exact_line(check: dict[str, Any]) -> str:

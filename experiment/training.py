@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from agents.evaluation import evaluate
+from experiment.exact import greedy_episode_return
 from experiment.logs import MetricsLog, TensorBoardLog
 from experiment.progress import ProgressBar
 
@@ -114,7 +115,8 @@ class Checks:
     stop_at: float | None = None
     """Stop at the first evaluation whose mean return reaches this (an env's reward_threshold)."""
     confirm_episodes: int = 0
-    """Before stopping, a run of this many more episodes (seeds confirm_seed + i) must reach stop_at too."""
+    """Before stopping, a run of this many more episodes (seeds confirm_seed + i) must reach stop_at too; on
+    an env with a known model and a time limit, the greedy policy's exact expected return must instead."""
     confirm_seed: int | None = None
     best_mean_return: float | None = None
     """The best evaluation so far (kept in best/), carried over when a run resumes."""
@@ -177,6 +179,9 @@ def _evaluate(agent: Agent, session: Session, checks: Checks) -> bool:
         agent.save(session.folder / "best")
     if checks.stop_at is None or mean < checks.stop_at:
         return False
+    exact = greedy_episode_return(agent, checks.eval_env)
+    if exact is not None:  # a known model (FrozenLake, the maze): the policy's true mean, not a sample
+        return exact >= checks.stop_at
     if checks.confirm_episodes:  # ten lucky episodes are not yet a solved task
         more = evaluate(agent, checks.eval_env, checks.confirm_episodes, seed=checks.confirm_seed)
         return float(np.mean(more)) >= checks.stop_at
