@@ -299,8 +299,7 @@ def train(
         maze_figures.policy_map(agent, eval_env, out / "policy.png")
     result = {**report(agent, run, out, returns, eval_env), "stopped_when_solved": solved}
     if verbose:
-        print(summary_line(result) + (" - stopped at the first solved evaluation" if solved else ""))
-        print(f"run folder: {out}")
+        print(f"{summary_line(result)}\nrun folder: {out}")
     return result
 
 
@@ -346,4 +345,5 @@ def summary_line(result: dict[str, Any]) -> str:
     if result["reward_threshold"] is not None:
         verdict = "solved" if result["solved"] else "not solved"
         line += f" ({verdict}: threshold {result['reward_threshold']:g})"
+    line += " - stopped at the first solved evaluation" if result.get("stopped_when_solved") else ""
     return line + (f"\n{exact_line(result['exact'])}" if result.get("exact") else "")

@@ -43,3 +43,14 @@ def test_a_slippery_frozenlake_run_stops_only_when_its_policy_reaches_the_thresh
     assert exact == check
     stopped = agent.num_timesteps < 100_000
     assert not stopped or exact >= 0.7, (agent.num_timesteps, exact)
+
+
+def test_the_stop_is_said_on_the_return_line_not_after_the_exact_check(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    lake = ["--agent", "q-learning", "--env", "FrozenLake-v1", "--set", "env.is_slippery=false"]
+    assert main([*lake, "--seed", "900", "--out", str(out), "--no-progress"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()[-3:]
+    assert lines[0].startswith("FrozenLake-v1: mean return 1.00") and lines[0].endswith(
+        "(solved: threshold 0.7) - stopped at the first solved evaluation"
+    ), lines
+    assert lines[1].startswith("exact check") and lines[2] == f"run folder: {out}"
