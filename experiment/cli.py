@@ -20,6 +20,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shlex
 import sys
 import warnings
 from pathlib import Path
@@ -285,7 +286,12 @@ def _main(argv: list[str] | None) -> int:
     except BAD_INPUT as e:
         print(f"train.py: error: {' '.join(str(e).split()) or type(e).__name__}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # a single run has said how to go on (training.py); a sweep says it here
+        if args.seeds is not None or (args.resume is not None and sweep.is_sweep(args.resume)):
+            where = args.resume or args.out
+            folder = shlex.quote(str(where)) if where else "OUT (the sweep's folder, named when it began)"
+            print(f"\ninterrupted: finished runs are kept; go on with: python train.py --resume {folder}",
+                  file=sys.stderr)  # fmt: skip
         return 130
     if args.json:
         print(json.dumps(result))

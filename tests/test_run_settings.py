@@ -166,3 +166,28 @@ def test_ctrl_c_keeps_a_checkpoint_and_says_how_to_go_on(tmp_path):
     assert found and found[1] == str(out), last
     done = json.loads((out / "checkpoint" / "config.json").read_text())["num_timesteps"]
     assert 0 < done < budget and done + int(found[2]) == budget
+
+
+def test_ctrl_c_of_a_sweep_says_how_to_go_on(tmp_path):
+    """A sweep's driver stopped by SIGINT exited 130 without a word; it now names the resume of its folder."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "sweep"
+    train = Path(__file__).resolve().parents[1] / "train.py"
+    args = [sys.executable, str(train), "--agent", "q-learning", "--env", "RobotMaze-v0", "--seeds", "0-1"]
+    args += ["-n", "20000000", "--eval-every", "0", "--workers", "1", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120  # a bound on the wait, not a timing
+    while not list(out.glob("*/metrics.csv")):  # a run is training
+        if time.monotonic() > deadline:
+            proc.kill()
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=120) == 130
+    last = proc.stderr.read().strip().splitlines()[-1]
+    assert last == f"interrupted: finished runs are kept; go on with: python train.py --resume {out}", last
