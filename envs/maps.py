@@ -37,7 +37,7 @@ def validate_map(desc: Any) -> list[str]:
     if not all(isinstance(row, str) for row in desc):
         raise ValueError("map must be a list of strings: every row must be a str")
     rows = list(desc)
-    if not rows or not rows[0]:
+    if not any(rows):  # no cell at all; a first row empty beside others is ragged, said below
         raise ValueError("map is empty: it needs at least one row and one column")
     for r, row in enumerate(rows):
         for c, ch in enumerate(row):

@@ -271,6 +271,7 @@ def test_time_limit_truncates_at_100_steps() -> None:
         pytest.param([""], "empty", id="empty-row"),
         pytest.param(["S.G", ".x."], "unknown character 'x' in map at row 1, col 1", id="unknown-char"),
         pytest.param(["S.G", ".."], "ragged", id="ragged-rows"),
+        pytest.param(["", "SG"], "ragged map: row 1 has length 2 but row 0 has 0", id="empty-first-row"),
         pytest.param(["..G", "..."], "no start", id="no-start"),
         pytest.param(["S.G", "..S"], "several start", id="several-starts"),
         pytest.param(["S..", "..."], "no goal", id="no-goal"),
