@@ -35,7 +35,7 @@ from experiment.inputs import (
 from experiment.jobs import Job, clear_unfinished, is_finished, read_result, write_result
 from experiment.quiet import quiet_agent_class
 from experiment.runs import RunSpec, check_empty, check_new_out, check_spec, default_out, run_job
-from experiment.stats import aggregate
+from experiment.sweep_summary import summarise, table
 
 # ---- what to run ----------------------------------------------------------------------------------------
 
@@ -283,67 +283,7 @@ def _run_planned(out: Path, *, verbose: bool = True, **backend_options: Any) -> 
 def sweep_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
     """One run of a sweep in a worker: the run, then its result.json, written last and atomically."""
     result = run_job(spec, out)
-    names = ("mean_return", "std_return", "num_timesteps", "train_seconds", "returns", "exact")
+    names = ("mean_return", "std_return", "num_timesteps", "train_seconds", "returns", "exact", "solved")
     kept = {k: result[k] for k in names}
     write_result(out, kept)
     return kept
-
-
-# ---- the summary of a sweep -----------------------------------------------------------------------------
-
-
-def summarise(runs: list[dict[str, Any]], points: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
-    """Per-run rows and, per grid point (name, values), the aggregate of the final evaluation means of its
-    good runs, matched by name, the text typed ("1" and "1.0", both in an older plan, are two points)."""
-    rows = []
-    for r in runs:
-        row = {
-            "seed": r["seed"],
-            **({"point": r["point"]} if r["point"] else {}),
-            "ok": r["ok"],
-            "out": r["out"],
-            "attempts": r.get("attempts", 0),
-        }
-        if r["ok"]:
-            row.update({k: r[k] for k in ("mean_return", "std_return", "num_timesteps", "train_seconds")})
-            if r.get("exact"):  # an env with a model: the greedy policy against the optimum
-                row.update(optimal=r["exact"]["optimal"], gap=r["exact"]["gap"])
-        else:  # every row has the contract's keys; a failed run has no return, and its steps may be unknown
-            row.update(mean_return=None, num_timesteps=r.get("num_timesteps"), error=r["error"])
-        rows.append(row)
-    per_point = []
-    for name, point in points:
-        good = [r for r in runs if r["ok"] and r["name"] == name]
-        means = [r["mean_return"] for r in good]
-        per_point.append({"point": point, "name": name, "aggregate": aggregate(means) if means else None})
-        checked = [r["exact"] for r in good if r.get("exact")]
-        if checked:  # runs whose greedy policy is optimal, on an env with a model (experiment/exact.py)
-            per_point[-1]["aggregate"]["optimal"] = sum(c["optimal"] for c in checked)
-    summary: dict[str, Any] = {"seeds": rows}
-    if [name for name, _ in points] == [""]:
-        summary["aggregate"] = per_point[0]["aggregate"]
-    else:
-        summary["aggregate"] = {p["name"]: p["aggregate"] for p in per_point}
-        summary["points"] = per_point
-    return summary
-
-
-def table(summary: dict[str, Any]) -> str:
-    """The aggregate as a text table, one line per grid point."""
-    aggregates = summary["aggregate"]
-    if aggregates is None or "mean" in aggregates:
-        aggregates = {"": aggregates}
-    exact = any(agg is not None and "optimal" in agg for agg in aggregates.values())
-    head = f"{'grid point':<32} {'runs':>4} {'mean':>9} {'median':>9} {'IQM':>9}   95% CI of IQM"
-    lines = [head + ("      optimal" if exact else "")]
-    for name, agg in aggregates.items():
-        if agg is None:
-            lines.append(f"{name or '(all seeds)':<32} {0:>4}   every run failed")
-            continue
-        ci = f"[{agg['ci95_low']:.2f}, {agg['ci95_high']:.2f}]"
-        optimal = f"{agg['optimal']}/{agg['n']}" if "optimal" in agg else "-"
-        lines.append(
-            f"{name or '(all seeds)':<32} {agg['n']:>4} {agg['mean']:>9.2f} {agg['median']:>9.2f} "
-            f"{agg['iqm']:>9.2f}   {ci:<16}" + (f" {optimal:>7}" if exact else "")
-        )
-    return "\n".join(lines)

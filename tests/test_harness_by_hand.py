@@ -19,7 +19,7 @@ import pytest
 import envs  # noqa: F401 - registers RobotMaze-v0
 from agents import QLearning, evaluate, saving
 from experiment.stats import aggregate, bootstrap_ci, iqm
-from experiment.sweep import summarise
+from experiment.sweep_summary import summarise, table
 from experiment.training import Checks, Session, learn_with_checks
 
 RIGHT = 1
@@ -31,7 +31,14 @@ def test_the_median_of_an_even_count_is_the_mean_of_the_middle_two() -> None:
     assert aggregate([4.0, 1.0])["median"] == 2.5
 
 
-def _run(name: str, seed: int, ok: bool = True, optimal: bool | None = None, mean: float = 90.0) -> dict:
+def _run(
+    name: str,
+    seed: int,
+    ok: bool = True,
+    optimal: bool | None = None,
+    mean: float = 90.0,
+    solved: bool | None = None,
+) -> dict:
     """One run of a sweep as `_run_planned` hands it to `summarise`."""
     point = {"learning_rate": float(name.partition("=")[2])}
     run: dict[str, Any] = {"seed": seed, "point": point, "name": name, "ok": ok, "out": f"{name}/seed_{seed}"}
@@ -40,8 +47,19 @@ def _run(name: str, seed: int, ok: bool = True, optimal: bool | None = None, mea
     exact = None if optimal is None else {"optimal": optimal, "gap": 0.0 if optimal else 1.5}
     return {
         **run, "attempts": 1, "mean_return": mean, "std_return": 0.0, "num_timesteps": 3000,
-        "train_seconds": 1.0, "exact": exact,
+        "train_seconds": 1.0, "exact": exact, "solved": solved,
     }  # fmt: skip
+
+
+def test_a_sweeps_solved_count_is_out_of_every_planned_run() -> None:
+    """On an env with a reward threshold: the runs that reached it, failed runs in the denominator."""
+    runs = [_run("learning_rate=0.1", 900, solved=True), _run("learning_rate=0.1", 901, solved=False)]
+    runs.append(_run("learning_rate=0.1", 902, ok=False))
+    summary = summarise(runs, [(runs[0]["name"], runs[0]["point"])])
+    agg = summary["aggregate"]["learning_rate=0.1"]
+    assert (agg["n"], agg["failed"], agg["solved"], "optimal" in agg) == (2, 1, 1, False)
+    assert [row.get("solved") for row in summary["seeds"]] == [True, False, None]
+    assert table(summary).splitlines()[0].split()[-1] == "solved" and table(summary).split()[-1] == "1/3"
 
 
 def test_a_sweeps_optimal_count_is_its_own_points_good_runs_that_are_optimal() -> None:
@@ -57,8 +75,17 @@ def test_a_sweeps_optimal_count_is_its_own_points_good_runs_that_are_optimal() -
     points = [(r["name"], r["point"]) for r in runs[::3]]
     summary = summarise(runs, points)
     low, high = summary["aggregate"]["learning_rate=0.1"], summary["aggregate"]["learning_rate=0.5"]
-    assert (low["n"], low["optimal"], low["mean"]) == (2, 1, 91.0)
-    assert (high["n"], high["optimal"]) == (3, 3)
+    assert (low["n"], low["failed"], low["optimal"], low["mean"]) == (2, 1, 1, 91.0)
+    assert (high["n"], high["failed"], high["optimal"]) == (3, 0, 3)
+    lines = table(summary).splitlines()  # counts out of every planned run: the failed one counts
+    assert lines[0].split()[-2:] == ["min-max", "optimal"]
+    assert lines[1].split()[1:4] == ["2", "(+1", "failed)"] and lines[1].split()[-4:] == [
+        "89.00",
+        "to",
+        "93.00",
+        "1/3",
+    ]
+    assert lines[2].split()[1] == "3" and lines[2].split()[-1] == "3/3"
     failed = [row for row in summary["seeds"] if not row["ok"]]
     assert [(row["seed"], row["mean_return"], "optimal" in row) for row in failed] == [(902, None, False)]
 
@@ -167,6 +194,20 @@ def test_json_files_are_replaced_whole_not_rewritten_in_place(tmp_path: Path) ->
     assert sorted(p.name for p in tmp_path.iterdir()) == ["reader.json", "result.json"]  # no temp file left
 
 
+class Unmodelled(gym.Env):
+    """The maze of `desc` with its P table out of sight: an env whose model is not known, as CartPole's."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        self._maze = gym.make("RobotMaze-v0", **kwargs).unwrapped
+        self.observation_space, self.action_space = self._maze.observation_space, self._maze.action_space
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
+        return self._maze.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        return self._maze.step(action)
+
+
 @pytest.mark.parametrize(("confirm_seed", "solved"), [(900, False), (905, True)])
 def test_a_stop_when_solved_needs_the_confirmation_episodes_too(
     tmp_path: Path, confirm_seed: int, solved: bool
@@ -180,9 +221,29 @@ def test_a_stop_when_solved_needs_the_confirmation_episodes_too(
     agent = QLearning(env, seed=955, learning_rate=1e-12)
     agent.q_table[:, RIGHT] = 1.0
     assert [evaluate(agent, env, 1, seed=s)[0] for s in (902, 900, 905)] == [93.0, 86.0, 94.0]
+    unmodelled = gym.wrappers.TimeLimit(Unmodelled(desc=["S...G"], slip=0.5), 100)
+    checks = Checks(
+        eval_env=unmodelled, eval_every=20, eval_episodes=1,
+        eval_seed=902, stop_at=93.0, confirm_episodes=1, confirm_seed=confirm_seed,
+    )  # fmt: skip
+    with Session(tmp_path, agent, tensorboard=False) as session:
+        assert learn_with_checks(agent, 40, session, checks) is solved
+    assert agent.num_timesteps == (20 if solved else 40)
+
+
+@pytest.mark.parametrize(("stop_at", "seed", "solved"), [(93.0, 900, True), (93.5, 905, False)])
+def test_with_a_known_model_the_stop_is_confirmed_exactly(
+    tmp_path: Path, stop_at: float, seed: int, solved: bool
+) -> None:
+    """The same policy on the maze itself: 4 moves that each succeed half the time take 8 steps on average,
+    so its expected return is exactly 100 - 7 = 93. At 93 it stops though the sampled confirmation (seed
+    900: 86) would not; at 93.5 it trains on though the evaluation and its sample (seed 905: 94) reach it."""
+    env = gym.make("RobotMaze-v0", desc=["S...G"], slip=0.5)
+    agent = QLearning(env, seed=955, learning_rate=1e-12)
+    agent.q_table[:, RIGHT] = 1.0
     checks = Checks(
         eval_env=gym.make("RobotMaze-v0", desc=["S...G"], slip=0.5), eval_every=20, eval_episodes=1,
-        eval_seed=902, stop_at=93.0, confirm_episodes=1, confirm_seed=confirm_seed,
+        eval_seed=seed if seed == 905 else 902, stop_at=stop_at, confirm_episodes=1, confirm_seed=seed,
     )  # fmt: skip
     with Session(tmp_path, agent, tensorboard=False) as session:
         assert learn_with_checks(agent, 40, session, checks) is solved

@@ -61,7 +61,8 @@ def test_local_sweep_writes_a_run_folder_per_seed_and_a_summary(local_sweep) -> 
     assert [r["seed"] for r in result["seeds"]] == [0, 1, 2, 3]
     assert all(r["ok"] and r["num_timesteps"] == 3000 for r in result["seeds"])
     stats = {"n", "mean", "median", "iqm", "ci95_low", "ci95_high", "min", "max"}
-    assert set(result["aggregate"]) == stats | {"optimal"}  # the maze has a model: runs checked exactly
+    assert set(result["aggregate"]) == stats | {"optimal", "failed"}  # the maze has a model: checked exactly
+    assert result["aggregate"]["failed"] == 0
     assert result["aggregate"]["optimal"] == sum(r["optimal"] for r in result["seeds"])
     assert all(r["optimal"] == (r["gap"] < 1e-6) for r in result["seeds"])
     means = [r["mean_return"] for r in result["seeds"]]
