@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 
 import pytest
 
@@ -137,30 +138,39 @@ def test_a_sweep_resume_names_the_flags_as_typed(tmp_path, capsys):
     )
 
 
-def test_ctrl_c_keeps_a_checkpoint_and_says_how_to_go_on(tmp_path):
-    """SIGINT mid-run: exit 130, checkpoint/ saved, and stderr's last line gives the resume command for the
-    rest of the budget (steps done + steps left = the budget)."""
-    import re
+def _interrupted(args: list[str], training: Callable[[], bool]) -> str:
+    """train.py with `args`, sent SIGINT once `training()` says it is under way: its exit status must be
+    130; the last line of its stderr."""
     import signal
     import subprocess
     import sys
     import time
     from pathlib import Path
 
-    budget, out = 20_000_000, tmp_path / "run"  # far more than the test waits for
     train = Path(__file__).resolve().parents[1] / "train.py"
-    args = [sys.executable, str(train), "--agent", "q-learning", "--env", "RobotMaze-v0", "--out", str(out)]
-    args += ["-n", str(budget), "--eval-every", "0", "--checkpoint-every", str(budget), "--no-progress"]
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, str(train), *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
     deadline = time.monotonic() + 120  # a bound on the wait, not a timing
-    while not (out / "metrics.csv").exists() or (out / "metrics.csv").stat().st_size < 2000:  # training
+    while not training():
         if time.monotonic() > deadline:
             proc.kill()
         assert proc.poll() is None, proc.stderr.read()
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=120) == 130
-    last = proc.stderr.read().strip().splitlines()[-1]
+    return proc.stderr.read().strip().splitlines()[-1]
+
+
+def test_ctrl_c_keeps_a_checkpoint_and_says_how_to_go_on(tmp_path):
+    """SIGINT mid-run: exit 130, checkpoint/ saved, and stderr's last line gives the resume command for the
+    rest of the budget (steps done + steps left = the budget)."""
+    import re
+
+    budget, out = 20_000_000, tmp_path / "run"  # far more than the test waits for
+    args = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--out", str(out), "-n", str(budget)]
+    args += ["--eval-every", "0", "--checkpoint-every", str(budget), "--no-progress"]
+    metrics = out / "metrics.csv"
+    last = _interrupted(args, lambda: metrics.exists() and metrics.stat().st_size >= 2000)
     found = re.search(rf"saved {re.escape(str(out))}/checkpoint; go on with: python train.py --resume (\S+) "
                       r"--timesteps (\d+)$", last)  # fmt: skip
     assert found and found[1] == str(out), last
@@ -170,24 +180,8 @@ def test_ctrl_c_keeps_a_checkpoint_and_says_how_to_go_on(tmp_path):
 
 def test_ctrl_c_of_a_sweep_says_how_to_go_on(tmp_path):
     """A sweep's driver stopped by SIGINT exited 130 without a word; it now names the resume of its folder."""
-    import signal
-    import subprocess
-    import sys
-    import time
-    from pathlib import Path
-
     out = tmp_path / "sweep"
-    train = Path(__file__).resolve().parents[1] / "train.py"
-    args = [sys.executable, str(train), "--agent", "q-learning", "--env", "RobotMaze-v0", "--seeds", "0-1"]
-    args += ["-n", "20000000", "--eval-every", "0", "--workers", "1", "--out", str(out), "--no-progress"]
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120  # a bound on the wait, not a timing
-    while not list(out.glob("*/metrics.csv")):  # a run is training
-        if time.monotonic() > deadline:
-            proc.kill()
-        assert proc.poll() is None, proc.stderr.read()
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=120) == 130
-    last = proc.stderr.read().strip().splitlines()[-1]
+    args = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--seeds", "0-1", "-n", "20000000"]
+    args += ["--eval-every", "0", "--workers", "1", "--out", str(out), "--no-progress"]
+    last = _interrupted(args, lambda: bool(list(out.glob("*/metrics.csv"))))  # a run is training
     assert last == f"interrupted: finished runs are kept; go on with: python train.py --resume {out}", last
