@@ -43,7 +43,7 @@ def evaluate(
     n_episodes = check_count("n_episodes", n_episodes)
     if max_episode_steps is not None:
         max_episode_steps = check_count("max_episode_steps", max_episode_steps)
-    warn = max_episode_steps is None and not has_time_limit(env)  # a cut the caller did not ask for
+    warn = max_episode_steps is None and time_limit(env) is None  # a cut the caller did not ask for
     cap = DEFAULT_MAX_EPISODE_STEPS if warn else max_episode_steps
     for what in ("observation", "action"):
         _check_plays(agent, what, getattr(agent, f"{what}_space", None), getattr(env, f"{what}_space"))
@@ -82,14 +82,10 @@ def evaluate(
     return returns
 
 
-def has_time_limit(env: gym.Env) -> bool:
-    """A TimeLimit among the env's wrappers (gym.make's for a registered limit): its episodes end by
-    themselves. An env's spec is no proof: `gym.make(id).unwrapped` keeps its spec and loses the limit."""
-    while isinstance(env, gym.Wrapper):
-        if isinstance(env, gym.wrappers.TimeLimit):
-            return True
-        env = env.env
-    return False
+def time_limit(env: gym.Env) -> int | None:
+    """The steps after which the env's TimeLimit (gym.make's for a registered limit) ends an episode, or None.
+    An env's spec is no proof: `gym.make(id).unwrapped` keeps its spec and loses the limit."""
+    return env.get_wrapper_attr("_max_episode_steps") if env.has_wrapper_attr("_max_episode_steps") else None
 
 
 def _takes_deterministic(predict: Any) -> bool:

@@ -73,8 +73,8 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
     path = Path(path)
     if path.is_symlink():  # save into the folder it names; exchanging the link itself would strand it
         path = path.resolve()
-    blocking = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), None)
-    if blocking is not None:  # a file in the way (mkdir's word for one above: FileExistsError [Errno 17])
+    blocking = file_in_the_way(path)
+    if blocking is not None:  # mkdir's word for one above: FileExistsError [Errno 17]
         parent = "its parent " if blocking == path.parent else ""
         what = "it exists and is not" if blocking == path else f"{parent}{blocking} is a file, not"
         raise ValueError(f"cannot save to {path}: {what} a directory")
@@ -102,6 +102,12 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def file_in_the_way(path: Path) -> Path | None:
+    """The first of `path` and the folders above it that exists and is no folder: what keeps a folder from
+    being made there."""
+    return next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), None)
 
 
 SAVE_FILES = (".json", ".npz", ".keras")

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs
-from agents.evaluation import has_time_limit
+from agents.evaluation import time_limit
 
 TOLERANCE = 1e-6
 """A gap below this is the optimum (both values come from sweeps run to 1e-10)."""
@@ -79,9 +79,8 @@ def exact_check(agent: Any, env: gym.Env) -> dict[str, Any] | None:
 def greedy_episode_return(agent: Any, env: gym.Env) -> float | None:
     """The greedy policy's expected episode return (undiscounted, within the env's time limit): the exact
     value a mean of evaluation episodes estimates. None without a model or a time limit."""
-    limit = getattr(getattr(env, "spec", None), "max_episode_steps", None)
-    model = _model(agent, env, _gamma(agent))
-    if model is None or limit is None or not has_time_limit(env):
+    limit, model = time_limit(env), _model(agent, env, _gamma(agent))
+    if model is None or limit is None:
         return None
     greedy, start = model
     return float(start @ envs.horizon_return(env, greedy, limit))

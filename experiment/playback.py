@@ -15,7 +15,7 @@ import numpy as np
 
 from agents import env_args, saving
 from agents.base import read_config
-from agents.evaluation import evaluate, has_time_limit
+from agents.evaluation import evaluate, time_limit
 from agents.registry import agent_name
 from experiment import runs
 from experiment.inputs import UsageError, make_env, positive_count, registered_id
@@ -30,7 +30,7 @@ def play(
     """One episode (greedy unless told), `on_frame(env.render())` after the reset and after every step;
     (return, length). An env with no time limit is cut at PLAY_MAX_STEPS, with a warning: a greedy policy
     that loops would otherwise render (or fill a GIF) forever."""
-    cap = None if has_time_limit(env) else PLAY_MAX_STEPS
+    cap = None if time_limit(env) is not None else PLAY_MAX_STEPS
     obs, _ = env.reset(seed=seed)
     on_frame(env.render())
     total, length, done = 0.0, 0, False

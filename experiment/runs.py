@@ -105,9 +105,9 @@ def check_new_out(out: Path, sweep_job: bool = False) -> None:
     """A new run or sweep needs a new or empty folder, in no folder a live driver holds (but a sweep's own
     job's, in its OUT). A file there is named as one: "not empty" and "--resume" would send the user after
     a folder that is not there."""
-    if out.exists() and not out.is_dir():
+    blocking = saving.file_in_the_way(out)
+    if blocking == out:
         raise UsageError(f"--out {out} is a file, not a folder: choose a new folder for --out")
-    blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
     if blocking is not None:
         raise UsageError(f"--out {out} is inside {blocking}, which is a file: choose a new folder for --out")
     folder_lock.refuse_if_held(out)

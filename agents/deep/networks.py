@@ -76,8 +76,8 @@ BFLOAT16_CPU_FLAGS = frozenset({"avx512_bf16", "amx_bf16"})
 def resolve_dtype_policy(policy: str, cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
     """`policy`, except "auto": mixed_bfloat16 where the CPU multiplies bfloat16 natively, else float32.
 
-    Why: bfloat16 products made TD3's update loop 1.3-1.4x as fast on CPUs with AVX-512 BF16 or AMX, and
-    0.85-0.90x as fast on AVX2 ones, which convert every operand (README, DDPG and TD3). Read from
+    Why: bfloat16 products made TD3's update loop 1.1-1.45x as fast on CPUs with AVX-512 BF16 (report seeds
+    1000-1003) and 0.85x as fast on AVX2 ones, which convert every operand (README, DDPG and TD3). Read from
     `cpuinfo` (Linux); where it cannot be read, float32.
     """
     if policy != "auto":
