@@ -35,6 +35,7 @@ import agents
 import envs
 import experiment
 from experiment.jobs import TF_THREADS, Job, call_job, death, finished, one_line
+from experiment.quiet import fd2_captured
 
 SHIPPED = (agents, envs, experiment)
 EXCLUDES = ["__pycache__", "*.pyc", "runs", ".ipynb_checkpoints"]
@@ -44,6 +45,10 @@ LOOPBACK_SWITCH = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 
 class ClusterError(ConnectionError):
     """The Ray cluster named cannot be used; the message is one line naming the address and the fix."""
+
+
+REFUSALS = (ray.exceptions.AuthenticationError, ConnectionError, RuntimeError, ValueError)
+"""What `ray.init` raises when it cannot use a cluster; `connected` turns each into one ClusterError line."""
 
 
 # ---- reaching a cluster ------------------------------------------------------------------------------------
@@ -145,15 +150,16 @@ def connected(address: str | None, workers: int | None) -> Iterator[None]:
         return
     check_address(address)
     check_token(address)
-    try:
-        ray.init(address=address, **options)
+    try:  # Ray's C++ client logs a refused token on fd 2 too: our one line says it, so it is dropped
+        with fd2_captured(replay=lambda error: not isinstance(error, REFUSALS)):
+            ray.init(address=address, **options)
     except ray.exceptions.AuthenticationError as e:
         said = str(e).splitlines()[0].split(". ")[0]  # Ray's first sentence; the rest is its long advice
         raise ClusterError(
             f"the Ray cluster at {address} refused our token ({said}): use the head's "
             "token (`ray get-auth-token` on the head) in ~/.ray/auth_token or RAY_AUTH_TOKEN_PATH"
         ) from None
-    except (ConnectionError, RuntimeError, ValueError) as e:
+    except REFUSALS as e:
         raise ClusterError(f"cannot connect to the Ray cluster at {address}: {one_line(e)}") from None
     try:
         yield

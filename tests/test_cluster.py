@@ -102,9 +102,11 @@ def test_a_token_the_cluster_does_not_know_is_refused_in_one_line(cluster, tmp_p
         timeout=120,
     )
     assert done.returncode == 2, done.stderr[-2000:]
-    last = done.stderr.strip().splitlines()[-1]
-    assert last.startswith(f"the Ray cluster at {cluster.address} refused our token")
-    assert "ray get-auth-token" in last
+    [line] = (
+        done.stderr.strip().splitlines()
+    )  # Ray's C++ client said it on fd 2 too, in a log line of its own
+    assert line.startswith(f"the Ray cluster at {cluster.address} refused our token")
+    assert "ray get-auth-token" in line
 
 
 def test_train_py_sweeps_on_the_cluster_as_it_does_locally(cluster, tmp_path):
