@@ -290,8 +290,10 @@ def _main(argv: list[str] | None) -> int:
         if args.seeds is not None or (args.resume is not None and sweep.is_sweep(args.resume)):
             where = args.resume or args.out
             folder = shlex.quote(str(where)) if where else "OUT (the sweep's folder, named when it began)"
-            print(f"\ninterrupted: finished runs are kept; go on with: python train.py --resume {folder}",
-                  file=sys.stderr)  # fmt: skip
+            flags = {k: v for k, v in _sweep_flags(args).items() if v is not None}  # sweep.json keeps none
+            again = "".join(f" {k} {shlex.quote(str(v))}" for k, v in flags.items())  # runs on where it ran
+            said = f"go on with: python train.py --resume {folder}{again}"
+            print(f"\ninterrupted: finished runs are kept; {said}", file=sys.stderr)
         return 130
     if args.json:
         print(json.dumps(result))

@@ -179,9 +179,12 @@ def test_ctrl_c_keeps_a_checkpoint_and_says_how_to_go_on(tmp_path):
 
 
 def test_ctrl_c_of_a_sweep_says_how_to_go_on(tmp_path):
-    """A sweep's driver stopped by SIGINT exited 130 without a word; it now names the resume of its folder."""
+    """A sweep's driver stopped by SIGINT exited 130 without a word; it now names the resume of its folder,
+    with the backend flags it was given (sweep.json keeps none: the bare resume of a `--backend ray` sweep
+    ran the rest on this machine)."""
     out = tmp_path / "sweep"
     args = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--seeds", "0-1", "-n", "20000000"]
-    args += ["--eval-every", "0", "--workers", "1", "--out", str(out), "--no-progress"]
+    args += ["--eval-every", "0", "--workers", "1", "--retries", "0", "--out", str(out), "--no-progress"]
     last = _interrupted(args, lambda: bool(list(out.glob("*/metrics.csv"))))  # a run is training
-    assert last == f"interrupted: finished runs are kept; go on with: python train.py --resume {out}", last
+    resume = f"python train.py --resume {out} --workers 1 --retries 0"
+    assert last == f"interrupted: finished runs are kept; go on with: {resume}", last
