@@ -46,7 +46,7 @@ from experiment.inputs import (
 )
 from experiment.jobs import is_finished
 from experiment.playback import evaluate_save
-from experiment.runs import RunSpec, resume_run, run_folder_of, start_run
+from experiment.runs import RunSpec, default_out, resume_run, run_folder_of, start_run
 
 ZOO_FLAGS = {
     "--hyperparams": "--set KEY=VALUE",
@@ -240,6 +240,7 @@ def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbos
     if args.seeds is not None:
         refuse({"--seed": args.seed}, "cannot be used with --seeds")
         seeds = parse_seeds(args.seeds)
+        args.out = args.out or str(default_out(env, agent, "sweep"))  # named here, so a Ctrl-C can name it
         return sweep.run_sweep(
             agent, env, seeds=seeds, grid=args.grid, out=args.out, sets=sets, verbose=verbose,
             timesteps=args.timesteps, **settings, **_backend(args),
@@ -289,11 +290,13 @@ def _main(argv: list[str] | None) -> int:
     except KeyboardInterrupt:  # a single run has said how to go on (training.py); a sweep says it here
         if args.seeds is not None or (args.resume is not None and sweep.is_sweep(args.resume)):
             where = args.resume or args.out
-            folder = shlex.quote(str(where)) if where else "OUT (the sweep's folder, named when it began)"
             flags = {k: v for k, v in _sweep_flags(args).items() if v is not None}  # sweep.json keeps none
             again = "".join(f" {k} {shlex.quote(str(v))}" for k, v in flags.items())  # runs on where it ran
-            said = f"go on with: python train.py --resume {folder}{again}"
-            print(f"\ninterrupted: finished runs are kept; {said}", file=sys.stderr)
+            resume = f"python train.py --resume {shlex.quote(str(where))}{again}"
+            said = f"finished runs are kept; go on with: {resume}"
+            if where is None or not sweep.is_sweep(where):  # stopped before its plan was written
+                said = "the sweep had not begun, so there is nothing to resume"
+            print(f"\ninterrupted: {said}", file=sys.stderr)
         return 130
     if args.json:
         print(json.dumps(result))

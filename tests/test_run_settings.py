@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -54,7 +55,6 @@ def test_a_reader_that_leaves_early_stops_train_py_quietly(tmp_path):
     """`train.py --evaluate DIR --render | head -1`: no "Broken pipe" error line, Unix's SIGPIPE status."""
     import subprocess
     import sys
-    from pathlib import Path
 
     run = _run(tmp_path)
     train = Path(__file__).resolve().parents[1] / "train.py"
@@ -138,18 +138,17 @@ def test_a_sweep_resume_names_the_flags_as_typed(tmp_path, capsys):
     )
 
 
-def _interrupted(args: list[str], training: Callable[[], bool]) -> str:
-    """train.py with `args`, sent SIGINT once `training()` says it is under way: its exit status must be
-    130; the last line of its stderr."""
+def _interrupted(args: list[str], training: Callable[[], bool], cwd: Path | None = None) -> str:
+    """train.py with `args` (run in `cwd`), sent SIGINT once `training()` says it is under way: its exit
+    status must be 130; the last line of its stderr."""
     import signal
     import subprocess
     import sys
     import time
-    from pathlib import Path
 
     train = Path(__file__).resolve().parents[1] / "train.py"
     proc = subprocess.Popen([sys.executable, str(train), *args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, cwd=cwd)  # fmt: skip
     deadline = time.monotonic() + 120  # a bound on the wait, not a timing
     while not training():
         if time.monotonic() > deadline:
@@ -187,4 +186,16 @@ def test_ctrl_c_of_a_sweep_says_how_to_go_on(tmp_path):
     args += ["--eval-every", "0", "--workers", "1", "--retries", "0", "--out", str(out), "--no-progress"]
     last = _interrupted(args, lambda: bool(list(out.glob("*/metrics.csv"))))  # a run is training
     resume = f"python train.py --resume {out} --workers 1 --retries 0"
+    assert last == f"interrupted: finished runs are kept; go on with: {resume}", last
+
+
+def test_ctrl_c_of_a_sweep_without_out_names_the_folder_it_made(tmp_path):
+    """Without --out the hint said "--resume OUT (the sweep's folder, named when it began)", a folder nothing
+    had named: it now names the default folder the sweep is writing."""
+    args = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--seeds", "0-1", "-n", "20000000"]
+    args += ["--eval-every", "0", "--workers", "1", "--no-progress"]
+    last = _interrupted(args, lambda: bool(list(tmp_path.glob("runs/*/*/metrics.csv"))), cwd=tmp_path)
+    [made] = (tmp_path / "runs").iterdir()
+    assert made.name.startswith("RobotMaze-v0__q-learning__sweep__")
+    resume = f"python train.py --resume runs/{made.name} --workers 1"
     assert last == f"interrupted: finished runs are kept; go on with: {resume}", last
