@@ -248,11 +248,23 @@ class DDPG(OffPolicyAgent):
         action = self.acting_output(obs[None])[0] + self._half_range * self._noise(self.rng)
         return np.clip(action, self._low, self._high).astype(np.float32)
 
+    def _env_action(self, action: np.ndarray) -> np.ndarray:
+        return self._in_space(action)
+
+    def _in_space(self, actions: np.ndarray) -> np.ndarray:
+        """Actions as the env takes them: clipped to a float Box's own bounds in its own dtype. A float64
+        bound such as -0.3 rounds below itself in float32, and a float32 action clipped to it fell outside
+        the env's space (float32 spaces: the same numbers as the float32 clip)."""
+        space = self.action_space
+        if space.dtype.kind != "f":
+            return np.clip(actions, self._low, self._high).astype(np.float32)
+        return np.clip(actions.astype(space.dtype), space.low, space.high)
+
     # ---- prediction -----------------------------------------------------------------------------------
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         """mu(s), clipped to the bounds as the env got it in training: a user's `build_actor` need not end
         in tanh (SB3 clips too). The policy is deterministic, so `deterministic` changes nothing."""
-        return np.clip(self.acting_output(obs), self._low, self._high).astype(np.float32)
+        return self._in_space(self.acting_output(obs))
 
     # ---- saving ---------------------------------------------------------------------------------------
     def _networks_to_save(self, folder: Path) -> dict[str, keras.Model]:
