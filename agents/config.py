@@ -62,12 +62,32 @@ def _coerce(owner: str, name: str, kind: Any, value: Any) -> Any:
     return value
 
 
+OTHER_NAMES = {
+    "noise_type": ("action_noise", ""),
+    "policy_kwargs": ("hidden", "; net_arch=[64, 64] is hidden=[64, 64], activation_fn is activation"),
+    "net_arch": ("hidden", ""),
+    "exploration_fraction": ("epsilon_decay_steps", ", in env steps, not a fraction of the budget"),
+    "exploration_initial_eps": ("epsilon_start", ""),
+    "exploration_final_eps": ("epsilon_end", ""),
+    "ent_coef": ("entropy_coef", ""),
+    "vf_coef": ("value_coef", ""),
+}
+"""Stable-Baselines3's and rl-zoo3's names of hyperparameters that have another name here, and a note."""
+
+
+def unknown_name(owner: str, name: str, hints: dict[str, Any]) -> TypeError:
+    """The error for an unknown hyperparameter: the known names, and ours where SB3's name is another."""
+    ours, note = OTHER_NAMES.get(name, ("", ""))
+    said = f" (SB3's and rl-zoo3's {name} is {ours} here{note})" if ours in hints else ""
+    return TypeError(f"{owner}: unknown hyperparameter {name!r}{said}; known: {', '.join(sorted(hints))}")
+
+
 def make_config(cls: type, owner: str, values: dict[str, Any]) -> Any:
     """Build the dataclass `cls` from keyword values, refusing unknown names and wrong types."""
     hints = _hints(cls)
     unknown = sorted(set(values) - set(hints))
     if unknown:
-        raise TypeError(f"{owner}: unknown hyperparameter {unknown[0]!r}; known: {', '.join(sorted(hints))}")
+        raise unknown_name(owner, unknown[0], hints)
     checked = {name: _coerce(owner, name, hints[name], v) for name, v in values.items()}
     config = cls(**checked)
     check = getattr(config, "check", None)
@@ -86,7 +106,7 @@ def parse_value(cls: type, owner: str, name: str, text: str) -> Any:
     """Turn the text of `--set name=text` into the field's declared type."""
     hints = _hints(cls)
     if name not in hints:
-        raise TypeError(f"{owner}: unknown hyperparameter {name!r}; known: {', '.join(sorted(hints))}")
+        raise unknown_name(owner, name, hints)
     kind = hints[name]
     options = typing.get_args(kind) if typing.get_origin(kind) in (typing.Union, types.UnionType) else ()
     if text.lower() in ("none", "null") and type(None) in options:

@@ -10,12 +10,13 @@ next learn(), and SB3's `set_env` was missing.
 from __future__ import annotations
 
 import inspect
+import re
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents import DQN, ActorCritic, QLearning, load_agent, make_agent
+from agents import DDPG, DQN, TD3, ActorCritic, QLearning, TabularActorCritic, load_agent, make_agent
 
 
 def test_a_callback_returning_numpys_false_stops_learn() -> None:
@@ -159,3 +160,30 @@ def test_rl_zoo3s_flags_are_train_pys_own(tmp_path, capsys) -> None:
         assert main(["--algo", name, "--out", str(tmp_path / name)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and f"unknown agent {name!r} (did you mean {hint!r}?)" in err[0], err
+
+
+@pytest.mark.parametrize(
+    ("cls", "env", "theirs", "ours"),
+    [
+        (DQN, "CartPole-v1", "exploration_fraction", "epsilon_decay_steps"),
+        (DQN, "CartPole-v1", "exploration_final_eps", "epsilon_end"),
+        (DDPG, "Pendulum-v1", "noise_type", "action_noise"),
+        (TD3, "Pendulum-v1", "policy_kwargs", "hidden"),
+        (ActorCritic, "CartPole-v1", "ent_coef", "entropy_coef"),
+    ],
+)
+def test_sb3s_and_rl_zoo3s_hyperparameter_names_get_ours_as_a_hint(cls, env, theirs, ours, tmp_path, capsys):
+    """rl-zoo3's noise_type, SB3's exploration_fraction, ...: refused by name, as before, and now with the
+    name they have here, in Python and on train.py's command line alike (an agent without it gets none)."""
+    from experiment.cli import main
+
+    hint = f"(SB3's and rl-zoo3's {theirs} is {ours} here"
+    with pytest.raises(TypeError, match=re.escape(f"unknown hyperparameter {theirs!r} {hint}")):
+        cls(env, **{theirs: 1})
+    name = {DQN: "dqn", DDPG: "ddpg", TD3: "td3", ActorCritic: "actor-critic"}[cls]
+    assert main(["--agent", name, "--env", env, "--set", f"{theirs}=1", "--out", str(tmp_path / "r")]) == 2
+    [line] = capsys.readouterr().err.strip().splitlines()
+    assert hint in line
+    with pytest.raises(TypeError) as refused:
+        TabularActorCritic("FrozenLake-v1", **{theirs: 1})
+    assert "SB3's" not in str(refused.value)
