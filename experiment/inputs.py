@@ -11,6 +11,7 @@ import importlib
 import json
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -223,4 +224,22 @@ def refuse_changed_meaning(agent: str, env: str, hyperparameters: dict[str, Any]
         raise UsageError(
             f"this sweep was planned before 2026-12-25, and its {changed[0]} means something else since: its "
             "unfinished runs would not train as its finished ones did; start a new sweep for them"
+        )
+
+
+def warn_if_never_updated(
+    agent: str, env: str, hyperparameters: dict[str, Any], timesteps: int | None
+) -> None:
+    """A budget within `learning_starts` (the preset's or the class's) acts at random throughout and never
+    updates: rl-zoo3's Pendulum entries wait 10,000 steps, so `--timesteps 2000` measured nothing but the
+    untrained actor, without a word."""
+    if timesteps is None:
+        return
+    used = {**preset(agent, env)["hyperparameters"], **hyperparameters}
+    starts = used.get("learning_starts", getattr(quiet_agent_class(agent).Config, "learning_starts", None))
+    if isinstance(starts, int) and starts >= timesteps:
+        warnings.warn(
+            f"learning_starts={starts} is not below --timesteps {timesteps}: the agent acts at random and "
+            "never updates; --set learning_starts=N (N < the budget) to learn in this run",
+            stacklevel=2,
         )

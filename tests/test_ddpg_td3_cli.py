@@ -34,3 +34,20 @@ def test_train_py_trains_resumes_and_evaluates_td3(tmp_path):
     assert (tmp_path / "run" / "model" / "critic_2.keras").is_file()
     assert (tmp_path / "run" / "metrics.csv").read_text().count("\n") > 3
     assert len(results[2]["returns"]) == 2
+
+
+def test_a_budget_within_learning_starts_is_warned_of_in_one_line(tmp_path, capsys):
+    """`--agent td3 --env Pendulum-v1 --timesteps 2000` never updated (the preset, rl-zoo3's, waits 10,000
+    steps) and said nothing: its return was the untrained actor's. It now warns, naming both numbers."""
+    from experiment.cli import main
+
+    args = ["--agent", "td3", "--env", "Pendulum-v1", "--timesteps", "50", "--eval-every", "0"]
+    args += ["--episodes", "1", "--set", "hidden=8", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert warned == [
+        "train.py: warning: learning_starts=10000 is not below --timesteps 50: the agent acts at random and "
+        "never updates; --set learning_starts=N (N < the budget) to learn in this run"
+    ]
+    assert main([*args, "--set", "learning_starts=10", "--out", str(tmp_path / "b")]) == 0
+    assert "warning" not in capsys.readouterr().err
