@@ -134,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="many runs: times a run whose worker died is redone (default 2)",
     )
-    add("--ray-address", metavar="ADDR", help="ray backend: a cluster's HOST:PORT (default: a local Ray)")
+    add("--ray-address", metavar="ADDR",
+        help="ray backend: a cluster's HOST:PORT (default: $RAY_ADDRESS, else a new Ray here)")  # fmt: skip
     add("--json", action="store_true", help="print the result as one JSON object, the last line of stdout")
     add("--no-progress", action="store_true", help="no progress bar")
     return p

@@ -54,13 +54,20 @@ REFUSALS = (ray.exceptions.AuthenticationError, ConnectionError, RuntimeError, V
 # ---- reaching a cluster ------------------------------------------------------------------------------------
 
 
+def default_address() -> str | None:
+    """The cluster a sweep without --ray-address goes to: Ray's RAY_ADDRESS when it names one, else None (a
+    new Ray on this machine). Left to ray.init, None took RAY_ADDRESS or the last `ray start` cluster on
+    this machine unchecked, and with --workers failed on Ray's own "num_cpus ... must not be provided"."""
+    named = os.environ.get("RAY_ADDRESS", "").strip()
+    return named if named not in ("", "local") else None
+
+
 def check_address(address: str, timeout: float = 3.0) -> None:
     """Fail at once, not after Ray's own minute of retries, where no cluster answers."""
     host, sep, port = address.rpartition(":")
     if not sep or not host or not port.isdigit():
-        raise ClusterError(
-            f"--ray-address {address!r}: use HOST:PORT, the address `ray start --head` printed"
-        )
+        given = "RAY_ADDRESS" if address == default_address() else "--ray-address"
+        raise ClusterError(f"{given} {address!r}: use HOST:PORT, the address `ray start --head` printed")
     try:
         with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout) as conn:
             speaks_grpc = os.environ.get("RAY_USE_TLS", "0") not in ("0", "") or _answers_http2(conn)
@@ -141,8 +148,8 @@ def connected(address: str | None, workers: int | None) -> Iterator[None]:
         "configure_logging": False,
     }
     if address is None:
-        with _on_loopback():
-            ray.init(num_cpus=workers, include_dashboard=False, **options)
+        with _on_loopback():  # "local": a new Ray, never one that `ray start` left running here
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, **options)
             try:
                 yield
             finally:
@@ -256,6 +263,7 @@ def run(
     address: str | None,
     on_done: Callable[[int, dict[str, Any]], None] | None,
 ) -> list[dict[str, Any]]:
+    address = address or default_address()
     with connected(address, workers):
         cpus = int(ray.cluster_resources().get("CPU", 0))
         slots = min(workers or cpus, cpus)  # an actor beyond the CPUs would wait forever with its run

@@ -109,6 +109,46 @@ def test_a_token_the_cluster_does_not_know_is_refused_in_one_line(cluster, tmp_p
     assert "ray get-auth-token" in line
 
 
+def test_ray_address_is_the_cluster_and_a_ray_start_here_is_not_joined_unasked(cluster, tmp_path):
+    """Without --ray-address, ray.init took RAY_ADDRESS, or the last `ray start` cluster of this machine,
+    unchecked, and with --workers failed on Ray's "num_cpus and num_gpus must not be provided". RAY_ADDRESS
+    now names the cluster, checked as --ray-address is (a wrong token: one line); otherwise a new Ray
+    starts here, whatever `ray start` left running."""
+    import subprocess
+
+    code = (
+        "import json, sys\n"
+        "from experiment.backends import Job, run_many\n"
+        "from experiment.ray_backend import ClusterError\n"
+        "try:\n"
+        "    print(json.dumps(run_many([Job(**json.loads(sys.argv[1]))], backend='ray', workers=1)))\n"
+        "except ClusterError as e:\n"
+        "    sys.exit(f'refused: {e}')\n"
+    )
+
+    def drive(out: Path, **env: str) -> subprocess.CompletedProcess:
+        job = json.dumps(asdict(maze_job(0, out, timesteps=2_000)))
+        return subprocess.run([sys.executable, "-c", code, job], env=cluster.driver_env(**env),
+                              capture_output=True, text=True, timeout=240)  # fmt: skip
+
+    done = drive(tmp_path / "named", RAY_ADDRESS=cluster.address)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert json.loads(done.stdout.splitlines()[-1])[0]["ok"] and is_finished(tmp_path / "named")
+    wrong = tmp_path / "wrong-token"
+    wrong.write_text("0" * 64)
+    done = drive(tmp_path / "refused", RAY_ADDRESS=cluster.address, RAY_AUTH_TOKEN_PATH=str(wrong))
+    assert done.stderr.strip().splitlines()[-1].startswith(f"refused: the Ray cluster at {cluster.address}")
+    here = Path(tempfile.mkdtemp(prefix="kac-t-"))  # short: Ray's socket paths must fit in 107 bytes
+    try:  # RAY_TMPDIR/ray/ray_current_cluster: where `ray start` records the cluster that ray.init joins
+        (here / "ray").mkdir()
+        shutil.copy(cluster.base / "head" / "ray_current_cluster", here / "ray")
+        done = drive(tmp_path / "here", RAY_TMPDIR=str(here))
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert json.loads(done.stdout.splitlines()[-1])[0]["ok"] and is_finished(tmp_path / "here")
+    finally:
+        shutil.rmtree(here, ignore_errors=True)
+
+
 def test_train_py_sweeps_on_the_cluster_as_it_does_locally(cluster, tmp_path):
     """The command a person types: the same per-seed results as the local pool, whole run folders under OUT
     (saves, metrics, TensorBoard, figures) though the worker node could see neither the code nor OUT."""
