@@ -56,24 +56,34 @@ def summarise(runs: list[dict[str, Any]], points: list[tuple[str, dict[str, Any]
 
 
 def table(summary: dict[str, Any]) -> str:
-    """The aggregate as a text table, one line per grid point; counts are out of every planned run."""
+    """The aggregate as a text table, one line per grid point; counts are out of every planned run. Columns
+    are as wide as their widest cell: a grid point's name of more than 32 characters (two hyperparameters)
+    pushed its numbers out from under their headings."""
     aggregates = summary["aggregate"]
     if aggregates is None or "mean" in aggregates:
         aggregates = {"": aggregates}
     counts = [k for k in ("solved", "optimal") if any(a is not None and k in a for a in aggregates.values())]
-    head = f"{'grid point':<32} {'runs':>13} {'mean':>9} {'median':>9} {'IQM':>9}   {'95% CI of IQM':<18}"
-    lines = [head + f" {'min-max':<18}" + "".join(f" {k:>8}" for k in counts)]
+    cells = {}
+    for name, agg in aggregates.items():
+        if agg is not None:
+            ci = f"[{agg['ci95_low']:.2f}, {agg['ci95_high']:.2f}]"
+            cells[name] = ci, f"{agg['min']:.2f} to {agg['max']:.2f}"
+    wide = max([32, *(len(name or "(all seeds)") for name in aggregates)])
+    ci_wide = max([18, *(len(ci) for ci, _ in cells.values())])
+    spread_wide = max([18, *(len(spread) for _, spread in cells.values())])
+    head = f"{'grid point':<{wide}} {'runs':>13} {'mean':>9} {'median':>9} {'IQM':>9}   "
+    head += f"{'95% CI of IQM':<{ci_wide}}"
+    lines = [head + f" {'min-max':<{spread_wide}}" + "".join(f" {k:>8}" for k in counts)]
     for name, agg in aggregates.items():
         if agg is None:
-            lines.append(f"{name or '(all seeds)':<32} {0:>13}   every run failed")
+            lines.append(f"{name or '(all seeds)':<{wide}} {0:>13}   every run failed")
             continue
         planned = agg["n"] + agg.get("failed", 0)
         runs = f"{agg['n']}" + (f" (+{agg['failed']} failed)" if agg.get("failed") else "")
-        ci = f"[{agg['ci95_low']:.2f}, {agg['ci95_high']:.2f}]"
-        spread = f"{agg['min']:.2f} to {agg['max']:.2f}"
+        ci, spread = cells[name]
         shown = "".join(f" {f'{agg[k]}/{planned}' if k in agg else '-':>8}" for k in counts)
         lines.append(
-            f"{name or '(all seeds)':<32} {runs:>13} {agg['mean']:>9.2f} {agg['median']:>9.2f} "
-            f"{agg['iqm']:>9.2f}   {ci:<18} {spread:<18}" + shown
+            f"{name or '(all seeds)':<{wide}} {runs:>13} {agg['mean']:>9.2f} {agg['median']:>9.2f} "
+            f"{agg['iqm']:>9.2f}   {ci:<{ci_wide}} {spread:<{spread_wide}}" + shown
         )
     return "\n".join(lines)

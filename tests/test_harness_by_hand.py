@@ -248,3 +248,24 @@ def test_with_a_known_model_the_stop_is_confirmed_exactly(
     with Session(tmp_path, agent, tensorboard=False) as session:
         assert learn_with_checks(agent, 40, session, checks) is solved
     assert agent.num_timesteps == (20 if solved else 40)
+
+
+def test_a_sweeps_table_keeps_its_columns_under_their_headings_for_long_grid_points() -> None:
+    """A grid point of two hyperparameters (`hidden=[16,16],action_noise=ornstein-uhlenbeck`) is longer than
+    the first column's 32 characters: its numbers were pushed out from under their headings, each line by
+    another amount, and so were wide confidence intervals (-1477.72, -1477.72)."""
+    long = "hidden=[16,16],action_noise=ornstein-uhlenbeck"
+    runs = [
+        {**_run("learning_rate=0.1", 900, mean=-1477.72), "name": long},
+        _run("learning_rate=0.5", 900, mean=93.0),
+    ]
+    lines = table(
+        summarise(runs, [(long, runs[0]["point"]), (runs[1]["name"], runs[1]["point"])])
+    ).splitlines()
+    head = lines[0]
+    ends = {word: head.index(word) + len(word) for word in ("runs", "mean", "median", "IQM")}
+    for line, mean in zip(lines[1:], ("-1477.72", "93.00"), strict=True):
+        assert line.index(mean) + len(mean) == ends["mean"], lines
+        assert line.index(" 1 ") + 2 == ends["runs"], lines
+    starts = [head.index("95% CI"), head.index("min-max")]
+    assert [lines[1].index("[-1477.72"), lines[1].index("-1477.72 to")] == starts, lines
