@@ -82,12 +82,29 @@ def unknown_name(owner: str, name: str, hints: dict[str, Any]) -> TypeError:
     return TypeError(f"{owner}: unknown hyperparameter {name!r}{said}; known: {', '.join(sorted(hints))}")
 
 
+def refuse_sb3_forms(owner: str, values: dict[str, Any]) -> None:
+    """SB3's special forms of the off-policy schedule, refused saying what they are here (the plain range
+    and type errors named the value, not that it meant something else in SB3)."""
+    steps, freq = values.get("gradient_steps"), values.get("train_freq")
+    if isinstance(steps, (int, float)) and not isinstance(steps, bool) and steps == -1:
+        raise ValueError(
+            f"{owner}: gradient_steps=-1 is SB3's 'as many updates as env steps collected': here that is "
+            "gradient_steps equal to train_freq"
+        )
+    if isinstance(freq, (tuple, list)):
+        raise TypeError(
+            f"{owner}: train_freq={freq!r} is SB3's (n, unit) form: here train_freq is n, in env steps, and "
+            "training every n episodes is not supported"
+        )
+
+
 def make_config(cls: type, owner: str, values: dict[str, Any]) -> Any:
     """Build the dataclass `cls` from keyword values, refusing unknown names and wrong types."""
     hints = _hints(cls)
     unknown = sorted(set(values) - set(hints))
     if unknown:
         raise unknown_name(owner, unknown[0], hints)
+    refuse_sb3_forms(owner, values)
     checked = {name: _coerce(owner, name, hints[name], v) for name, v in values.items()}
     config = cls(**checked)
     check = getattr(config, "check", None)

@@ -187,3 +187,16 @@ def test_sb3s_and_rl_zoo3s_hyperparameter_names_get_ours_as_a_hint(cls, env, the
     with pytest.raises(TypeError) as refused:
         TabularActorCritic("FrozenLake-v1", **{theirs: 1})
     assert "SB3's" not in str(refused.value)
+
+
+@pytest.mark.parametrize("cls", [DQN, DDPG])
+def test_sb3s_forms_of_train_freq_and_gradient_steps_are_refused_saying_what_they_are_here(cls) -> None:
+    """SB3's gradient_steps=-1 and train_freq=(1, "episode") were refused as out of range and not an
+    integer: true, but silent on what they mean here. Now each says it (and is still refused, never read)."""
+    env = "CartPole-v1" if cls is DQN else "Pendulum-v1"
+    with pytest.raises(ValueError, match=r"gradient_steps=-1 is SB3's .*gradient_steps equal to train_freq"):
+        cls(env, gradient_steps=-1)
+    for form in [(1, "episode"), [4, "step"]]:
+        with pytest.raises(TypeError, match=r"train_freq=.* is SB3's \(n, unit\) form: here train_freq is n"):
+            cls(env, train_freq=form)
+    assert cls(env, train_freq=4, gradient_steps=4).hyperparameters["gradient_steps"] == 4
