@@ -43,7 +43,6 @@ from experiment.inputs import (
     registered_id,
     split_sets,
     typed,
-    warn_if_never_updated,
 )
 from experiment.jobs import is_finished
 from experiment.playback import evaluate_save
@@ -239,8 +238,6 @@ def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbos
         raise UsageError("--grid goes only with --seeds (a sweep): --seeds 0 for one seed")
     if args.stop_when_solved:
         _refuse_unsolvable(env)
-    hyperparameters, env_kwargs = split_sets(sets)
-    warn_if_never_updated(agent, env, typed(agent, hyperparameters), args.timesteps)
     if args.seeds is not None:
         refuse({"--seed": args.seed}, "cannot be used with --seeds")
         seeds = parse_seeds(args.seeds)
@@ -250,6 +247,7 @@ def train_mode(args: argparse.Namespace, sets: list[str], progress: bool, verbos
             timesteps=args.timesteps, **settings, **_backend(args),
         )  # fmt: skip
     refuse(_sweep_flags(args), "goes only with --seeds")
+    hyperparameters, env_kwargs = split_sets(sets)
     spec = RunSpec(
         agent, env, env_kwargs, typed(agent, hyperparameters), seed=args.seed or 0, timesteps=args.timesteps
     )

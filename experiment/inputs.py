@@ -227,19 +227,25 @@ def refuse_changed_meaning(agent: str, env: str, hyperparameters: dict[str, Any]
         )
 
 
-def warn_if_never_updated(
-    agent: str, env: str, hyperparameters: dict[str, Any], timesteps: int | None
-) -> None:
-    """A budget within `learning_starts` (the preset's or the class's) acts at random throughout and never
-    updates: rl-zoo3's Pendulum entries wait 10,000 steps, so `--timesteps 2000` measured nothing but the
-    untrained actor, without a word."""
-    if timesteps is None:
-        return
-    used = {**preset(agent, env)["hyperparameters"], **hyperparameters}
-    starts = used.get("learning_starts", getattr(quiet_agent_class(agent).Config, "learning_starts", None))
-    if isinstance(starts, int) and starts >= timesteps:
+class NeverUpdates(UserWarning):
+    """A run whose budget ends within `learning_starts`: random actions throughout, and no update."""
+
+
+def warn_if_never_updated(starts: Any, end: int, what: str = "the run ends") -> bool:
+    """Warn when `end` (the last step) is within `learning_starts`, and say whether it did: rl-zoo3's
+    Pendulum entries wait 10,000 steps, so `--timesteps 2000` measured the untrained actor without a word."""
+    never = isinstance(starts, int) and not isinstance(starts, bool) and starts >= end
+    if never:
         warnings.warn(
-            f"learning_starts={starts} is not below --timesteps {timesteps}: the agent acts at random and "
-            "never updates; --set learning_starts=N (N < the budget) to learn in this run",
+            f"learning_starts={starts} and {what} at step {end}: the agent acts at random and never updates "
+            "(a budget above learning_starts, or --set learning_starts=N below it, learns)",
+            NeverUpdates,
             stacklevel=2,
         )
+    return never
+
+
+def planned_learning_starts(agent: str, env: str, hyperparameters: dict[str, Any]) -> Any:
+    """learning_starts as a run of `agent` on `env` with these hyperparameters will have it (None: none)."""
+    used = {**preset(agent, env)["hyperparameters"], **hyperparameters}
+    return used.get("learning_starts", getattr(quiet_agent_class(agent).Config, "learning_starts", None))

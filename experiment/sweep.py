@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import itertools
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -23,14 +24,17 @@ from experiment import figures, folder_lock
 from experiment.backends import run_many
 from experiment.inputs import (
     BAD_INPUT,
+    NeverUpdates,
     check_env_id,
     check_map_files,
     json_or_text,
     map_files,
+    planned_learning_starts,
     positive_count,
     refuse_changed_meaning,
     split_sets,
     typed,
+    warn_if_never_updated,
 )
 from experiment.jobs import Job, clear_unfinished, is_finished, read_result, write_result
 from experiment.quiet import quiet_agent_class
@@ -264,6 +268,10 @@ def _run_planned(out: Path, *, verbose: bool = True, **backend_options: Any) -> 
         for i in todo
     ]
     run_many(jobs, **backend_options, on_done=record)
+    for _, _, spec in plan_points(plan):  # said once, of the first grid point whose runs never update
+        starts = planned_learning_starts(spec.agent, spec.env, spec.hyperparameters)
+        if spec.timesteps is not None and warn_if_never_updated(starts, spec.timesteps, "its runs end"):
+            break
     points = list({r["name"]: r["point"] for r in runs}.items())  # in plan order; not re-checked
     summary = {**summarise(runs, points), "out": str(out), "backend": backend}
     summary["failed"] = sum(not r["ok"] for r in runs)
@@ -281,8 +289,11 @@ def _run_planned(out: Path, *, verbose: bool = True, **backend_options: Any) -> 
 
 
 def sweep_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
-    """One run of a sweep in a worker: the run, then its result.json, written last and atomically."""
-    result = run_job(spec, out)
+    """One run of a sweep in a worker: the run, then its result.json, written last and atomically. A run
+    that never updates is said once by the driver, not by every worker in Python's two-line form."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NeverUpdates)
+        result = run_job(spec, out)
     names = ("mean_return", "std_return", "num_timesteps", "train_seconds", "returns", "exact", "solved")
     kept = {k: result[k] for k in names}
     write_result(out, kept)

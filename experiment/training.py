@@ -21,6 +21,7 @@ import numpy as np
 
 from agents.evaluation import evaluate
 from experiment.exact import greedy_episode_return
+from experiment.inputs import warn_if_never_updated
 from experiment.logs import MetricsLog, TensorBoardLog
 from experiment.progress import ProgressBar
 
@@ -136,6 +137,7 @@ def learn_with_checks(
     Ctrl-C saves a checkpoint before the KeyboardInterrupt goes on.
     """
     end = agent.num_timesteps + timesteps
+    warn_if_never_updated(getattr(getattr(agent, "config", None), "learning_starts", None), end)
     folder = session.folder
     try:
         while agent.num_timesteps < end:
