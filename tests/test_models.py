@@ -178,3 +178,45 @@ def test_a_critic_with_swapped_inputs_or_a_subclassed_model_is_refused_naming_th
 
     with pytest.raises(ValueError, match=r"no defined inputs: build it functionally, keras.Model\(inputs"):
         SubclassedDQN("CartPole-v1", seed=0)
+
+
+@pytest.mark.parametrize("name", ["actor-critic", "dqn", "ddpg"])
+def test_predict_follows_weights_a_user_sets_on_the_model(name: str, tmp_path: Path) -> None:
+    """set_weights, load_weights, assign and fit on the acting network reach predict (the numpy copy is read
+    again), as they reach `model(x)`: the copy used to keep the weights of the last update."""
+    from agents import DDPG
+
+    cls, env = {"actor-critic": (ActorCritic, "CartPole-v1"), "dqn": (DQN, "CartPole-v1")}.get(
+        name, (DDPG, "Pendulum-v1")
+    )
+    agent, other, third = (cls(env, seed=seed) for seed in (0, 1, 2))
+    model, source, file_source = (a.q_network if cls is DQN else a.actor for a in (agent, other, third))
+    x = batch(agent.observation_space, 200)
+    before = agent.predict(x)
+    assert (agent._acting if cls is not ActorCritic else agent._policy).in_numpy
+    assert not np.array_equal(other.predict(x), before)  # so the checks below can fail
+    model.set_weights(source.get_weights())
+    np.testing.assert_array_equal(agent.predict(x), other.predict(x))
+    file_source.save_weights(tmp_path / "third.weights.h5")
+    model.load_weights(tmp_path / "third.weights.h5")
+    np.testing.assert_array_equal(agent.predict(x), third.predict(x))
+    dense = [layer for layer in model.layers if isinstance(layer, keras.layers.Dense)][-1]
+    dense.bias.assign(dense.bias + 0.5)
+    model.compile(optimizer=keras.optimizers.SGD(0.5), loss="mse")
+    model.fit(x, source(x).numpy(), epochs=3, verbose=0)  # Keras' own training, in graphs of its own
+    expected = model(x, training=False).numpy()
+    if cls is DDPG:
+        low, high = agent.action_space.low, agent.action_space.high
+        np.testing.assert_allclose(agent.predict(x), np.clip(expected, low, high), rtol=1e-5, atol=1e-6)
+    else:
+        np.testing.assert_array_equal(agent.predict(x), np.argmax(expected, axis=1))
+
+
+def test_training_explores_with_the_weights_a_user_set() -> None:
+    """Greedy DQN before its first update acts on the Q-network as the user set it (action 1 best)."""
+    agent = DQN("CartPole-v1", seed=0, epsilon_start=0.0, epsilon_end=0.0, learning_starts=1000)
+    head = agent.q_network.get_layer("q_values")
+    assert (agent.predict(batch(agent.observation_space)) == 0).any()  # not already always 1
+    head.set_weights([np.zeros_like(head.kernel.numpy()), np.array([0.0, 1.0], np.float32)])
+    agent.learn(60)
+    np.testing.assert_array_equal(agent.replay_buffer.actions[:60], 1)

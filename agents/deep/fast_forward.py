@@ -14,7 +14,9 @@ itself, with `training=False`, so Dropout is off and normalisation layers use th
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import keras
@@ -43,9 +45,17 @@ class FastForward:
         self.model = model
         self.weights = list(model.weights)
         self.arrays: list[np.ndarray] = [np.asarray(w.numpy()) for w in self.weights]
+        self.stale = False
+        """True once a weight was assigned outside training (set_weights, load_weights): the copy is then
+        read again before the next call, so `predict` follows the model as a Keras user changed it."""
         self.ops = _chain(model, {id(w): i for i, w in enumerate(self.weights)})
         if self.ops is not None and not self._matches(observation_space):
             self.ops = None
+        if self.ops is not None:
+            for owner, method in ((w, "assign") for w in self.weights):
+                _watch(owner, method, self)
+            for method in ("fit", "train_on_batch"):  # Keras' own training steps in graphs of its own
+                _watch(model, method, self)
         if self.ops is None:  # traced once, on the first call: the signature leaves the batch size open
             spec = model.inputs[0]
             signature = [tf.TensorSpec((None, *spec.shape[1:]), spec.dtype)]
@@ -72,6 +82,7 @@ class FastForward:
             if arrays is None
             else [np.asarray(a) for a in arrays]
         )
+        self.stale = False
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.ops is None:
@@ -80,10 +91,37 @@ class FastForward:
             if self._concrete is None:
                 self._concrete = self._traced.get_concrete_function()
             return self._concrete(x).numpy()
+        if self.stale:
+            self.refresh()
         w = self.arrays
         for op in self.ops:
             x = op(x, w)
         return x
+
+
+def _watch(owner: Any, method: str, copy: FastForward) -> None:
+    """Mark `copy` stale after every call of `owner.method`: a weight's `assign` (Keras' set_weights,
+    load_weights, assign_add and assign_sub all go through it), a model's `fit` or `train_on_batch`.
+
+    Why: the numpy copy is refreshed after every update of the agent's, but a user's own set_weights or
+    fit() would otherwise leave `predict`, and exploration, acting on the old weights. The agent's updates
+    run in traced graphs, where an `assign` hook runs only while tracing, and refresh the copy themselves.
+    """
+    key = f"_fast_forward_{method}"
+    copies = getattr(owner, key, None)
+    if copies is None:
+        copies, original = weakref.WeakSet(), getattr(owner, method)
+
+        def watched(*args: Any, **kwargs: Any) -> Any:
+            try:
+                return original(*args, **kwargs)
+            finally:
+                for each in list(copies):
+                    each.stale = True
+
+        object.__setattr__(owner, method, watched)  # past keras.Model's attribute tracking
+        object.__setattr__(owner, key, copies)
+    copies.add(copy)
 
 
 def _probe(space: gym.Space) -> np.ndarray:
