@@ -286,3 +286,24 @@ def test_a_model_that_does_not_fit_the_env_is_refused_naming_both_shapes(agent, 
         message += rf" \(5,\), the env's observations have shape \({env_shape[0]},\)"
     with pytest.raises(ValueError, match=message):
         agent(env, seed=904)
+
+
+@pytest.mark.parametrize("initializer", ["one instance", "seeded"])
+def test_td3_refuses_twin_critics_that_start_identical(initializer: str) -> None:
+    """Keras 3 repeats an initializer instance's values: a build_critic with a seeded initializer, or one
+    instance made once, made both twins the same network, which then trained as one (TD3 became DDPG)."""
+    shared = keras.initializers.GlorotUniform()
+
+    class RepeatingTD3(TD3):
+        def build_critic(self) -> keras.Model:
+            init = shared if initializer == "one instance" else keras.initializers.GlorotUniform(seed=1)
+            obs, act = keras.Input((3,)), keras.Input((1,))
+            x = keras.layers.Dense(8, activation="relu", kernel_initializer=init)(
+                keras.layers.Concatenate()([obs, act])
+            )
+            return keras.Model([obs, act], keras.layers.Dense(1, kernel_initializer=init)(x))
+
+    with pytest.raises(ValueError, match="twin critics start with identical weights"):
+        RepeatingTD3("Pendulum-v1", seed=0)
+    RepeatingDDPG = type("RepeatingDDPG", (DDPG,), {"build_critic": RepeatingTD3.build_critic})
+    RepeatingDDPG("Pendulum-v1", seed=0)  # one critic: nothing to tell apart

@@ -55,6 +55,24 @@ class TD3(DDPG):
     def critics(self) -> list[keras.Model]:
         return [self.critic, self.critic_2]
 
+    def _check_networks(self) -> None:
+        """DDPG's checks, and twins that differ: twins that start alike get the same gradients and stay alike,
+        so the smaller of their two values checks nothing (TD3 would silently be DDPG)."""
+        super()._check_networks()
+        first, second = self.critic.trainable_variables, self.critic_2.trainable_variables
+        shared = {id(v) for v in first} & {id(v) for v in second}  # an encoder both use, say
+        own = [[v for v in twin if id(v) not in shared] for twin in (first, second)]
+        if len(own[0]) == len(own[1]) and all(
+            tuple(a.shape) == tuple(b.shape) and np.array_equal(a.numpy(), b.numpy())
+            for a, b in zip(*own, strict=True)
+        ):
+            raise ValueError(
+                "TD3's twin critics start with identical weights: build_critic must draw new ones at each "
+                "call (a seeded initializer, or one initializer instance used again, repeats its values in "
+                "Keras 3): give its layers initializers by name ('glorot_uniform') or a new unseeded "
+                "instance per layer"
+            )
+
     def _compile(self) -> None:
         c = self.config
         smoothing = tf.TensorSpec((c.gradient_steps, c.batch_size, *self.action_space.shape), tf.float32)
