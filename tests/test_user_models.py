@@ -307,3 +307,25 @@ def test_td3_refuses_twin_critics_that_start_identical(initializer: str) -> None
         RepeatingTD3("Pendulum-v1", seed=0)
     RepeatingDDPG = type("RepeatingDDPG", (DDPG,), {"build_critic": RepeatingTD3.build_critic})
     RepeatingDDPG("Pendulum-v1", seed=0)  # one critic: nothing to tell apart
+
+
+@pytest.mark.parametrize("cls", [ActorCritic, DQN, DDPG])
+def test_a_model_giving_a_dict_of_one_output_is_refused_by_name(cls: type) -> None:
+    """keras.Model(inputs, {"q": tensor}) passed the one-output check, then failed inside the first update
+    (DQN: TypeError from tf.reduce_max) or acting (ActorCritic: 'dict' object has no attribute 'numpy')."""
+    method = {ActorCritic: "build_actor", DQN: "build_q_network", DDPG: "build_critic"}[cls]
+
+    def build(self) -> keras.Model:
+        obs = keras.Input(self.observation_space.shape)
+        if cls is DDPG:
+            act = keras.Input(self.action_space.shape)
+            return keras.Model(
+                [obs, act], {"q": keras.layers.Dense(1)(keras.layers.Concatenate()([obs, act]))}
+            )
+        return keras.Model(obs, {"out": keras.layers.Dense(int(self.action_space.n))(obs)})
+
+    env = "Pendulum-v1" if cls is DDPG else "CartPole-v1"
+    with pytest.raises(
+        ValueError, match=r"gives a dict of one output: keras.Model\(inputs, the tensor itself\)"
+    ):
+        type(f"Dict{cls.__name__}", (cls,), {method: build})(env, seed=0)

@@ -102,13 +102,12 @@ def dense(
     dtype: str | None = None,
     fan_in: int | None = None,
 ) -> Any:
-    """A Dense layer with its own initialiser instance: orthogonal with `gain`, or Keras' default.
-
-    A Keras 3 initialiser instance without a seed repeats its values, so sharing one between layers of the
-    same shape would start them identical; a fresh instance per layer draws its own seed. `dtype` is a
-    Keras dtype policy such as "mixed_bfloat16" (None: the global one, float32). `fan_in` (the layer's input
-    width) asks for PyTorch's default instead, weights and biases uniform in +-1/sqrt(fan_in): SB3's layers
-    with ortho_init=False; `gain` is then unused.
+    """A Dense layer with its own initialiser instance: orthogonal with `gain`, or Keras' default. A Keras 3
+    initialiser instance without a seed repeats its values, so sharing one between layers of the same shape
+    would start them identical; a fresh instance per layer draws its own seed. `dtype` is a Keras dtype policy
+    such as "mixed_bfloat16" (None: the global one, float32). `fan_in` (the layer's input width) asks for
+    PyTorch's default instead, weights and biases uniform in +-1/sqrt(fan_in): SB3's layers with
+    ortho_init=False; `gain` is then unused.
     """
     init, bias = "glorot_uniform" if gain is None else keras.initializers.Orthogonal(gain=gain), "zeros"
     if fan_in is not None:
@@ -176,6 +175,8 @@ def check_model(
             f"the {what} takes {len(inputs)} inputs and gives {len(outputs)} outputs; "
             f"expected {expected} in and one output"
         )
+    if isinstance(getattr(model, "_outputs_struct", None), dict):  # its calls give the dict, not a tensor
+        raise ValueError(f"the {what} gives a dict of one output: keras.Model(inputs, the tensor itself)")
     model_files.check_loadable(model, f"the {what}", classes=False)  # not at a save or a target's clone
     dtype = keras.backend.standardize_dtype(outputs[0].dtype)
     if dtype != "float32":  # the updates compute in float32: a mixed-precision model ends in a float32 layer
@@ -199,8 +200,7 @@ def check_model(
 
 
 def penalty(model: keras.Model) -> tf.Tensor | float:
-    """The model's weight regularisers (kernel_regularizer, ...) summed, added to its loss as Keras's fit adds
-    them; 0 for a model without (every default network)."""
+    """The model's weight regularisers summed, added to its loss as Keras's fit adds them (0: none)."""
     return tf.add_n(model.losses) if model.losses else 0.0
 
 
