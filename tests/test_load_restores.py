@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from small_agents import build
 
-from agents import DQN, ActorCritic
+from agents import DDPG, DQN, TD3, ActorCritic
 
 
 def optimizers(agent: ActorCritic | DQN) -> list[keras.optimizers.Optimizer]:
@@ -59,3 +59,40 @@ def test_a_load_restores_optimisers_and_counters(tmp_path, agent: str, extra: di
     second.learn(100)
     assert_same(optimizer_state(first), optimizer_state(second))
     assert all(int(o.iterations) > updates for o in optimizers(first))
+
+
+@pytest.mark.parametrize(
+    ("cls", "env", "network", "extra"),
+    [
+        (ActorCritic, "CartPole-v1", "actor", {"n_envs": 2, "n_steps": 5}),
+        (ActorCritic, "Pendulum-v1", "critic", {"n_envs": 2, "n_steps": 5}),
+        (DQN, "CartPole-v1", "q_network", {"learning_starts": 20, "batch_size": 8}),
+        (DDPG, "Pendulum-v1", "actor", {"learning_starts": 20, "batch_size": 8}),
+        (TD3, "Pendulum-v1", "critic_2", {"learning_starts": 20, "batch_size": 8}),
+    ],
+)
+def test_a_layer_frozen_after_the_agent_is_built_stays_frozen_and_its_save_loads(
+    tmp_path, cls: type, env: str, network: str, extra: dict
+) -> None:
+    """Keras' transfer-learning step, `layer.trainable = False` on the agent's network: the save used to fail
+    to load ("optimizer state actor/2 is missing or has the wrong shape": the optimiser was built on the
+    layer, the load built it without), and ActorCritic stepped the frozen layer all the same."""
+    agent = cls(env, seed=0, **extra)
+    frozen = getattr(agent, network).get_layer("hidden_0")
+    frozen.trainable = False
+    start = frozen.kernel.numpy().copy()
+    others = getattr(agent, network).trainable_weights
+    before = [w.numpy().copy() for w in others]
+    agent.learn(60)
+    np.testing.assert_array_equal(frozen.kernel.numpy(), start)
+    assert any(not np.array_equal(a, w.numpy()) for a, w in zip(before, others, strict=True))  # it trained
+    agent.save(tmp_path / "s")
+    first, second = cls.load(tmp_path / "s"), cls.load(tmp_path / "s")
+    assert not getattr(first, network).get_layer("hidden_0").trainable
+    for loaded in (first, second):
+        loaded.learn(40)
+        np.testing.assert_array_equal(getattr(loaded, network).get_layer("hidden_0").kernel.numpy(), start)
+    assert_same(
+        first.actor.get_weights() if cls is not DQN else first.q_network.get_weights(),
+        second.actor.get_weights() if cls is not DQN else second.q_network.get_weights(),
+    )

@@ -98,30 +98,33 @@ class ActorCritic(Agent):
             if c.use_sde:  # one row per feature of gSDE's f(s)
                 shape = (int(networks.with_last_features(self.actor).outputs[0].shape[-1]), *shape)
             self.log_std = keras.Variable(np.full(shape, c.log_std_init, np.float32), name="log_std")
-        obs_dim = int(np.prod(self.observation_space.shape)) if self.observation_space.shape else 1
-        self.obs_moments = RunningMoments(obs_dim)
+        self.obs_moments = RunningMoments(int(np.prod(self.observation_space.shape)))  # Discrete's (): 1
         self.reward_normalizer = ReturnNormalizer(c.n_envs, c.gamma) if c.normalize_rewards else None
         self.runner = VectorRunner(self.env, c.n_envs)
         self.rollout = Rollout(c.n_steps, c.n_envs, self.observation_space, self.action_space)
         self._compile()
 
-    def _compile(self) -> None:
-        """Optimisers, the traced update and the fast actor, for the networks in `self.actor/critic`."""
+    @property
+    def actor_variables(self) -> list[Any]:  # read when the update is traced: a layer frozen before stays so
+        return [*self.actor.trainable_variables, *([] if self.log_std is None else [self.log_std])]
+
+    def _weights(self) -> list[Any]:  # all the optimisers could be built on, in order (a save records places)
+        return [*self.actor.weights, *self.critic.weights, *([] if self.log_std is None else [self.log_std])]
+
+    def _compile(self, saved: dict[str, np.ndarray] | None = None) -> None:
+        """Optimisers (with a save's state), the traced update and the fast actor, for `self.actor/critic`."""
         c = self.config
         self._check_outputs()
-        self.actor_variables = list(self.actor.trainable_variables)
-        if self.log_std is not None:
-            self.actor_variables.append(self.log_std)
         clip = None if c.clip_jointly else c.max_grad_norm or None  # joint clipping is in _update_step
         eps = c.optimizer_epsilon
         if c.optimizer == "adam":
             make = lambda lr: keras.optimizers.Adam(lr, epsilon=eps, global_clipnorm=clip)  # noqa: E731
         else:  # A2C's paper and Stable-Baselines3: RMSprop, rho 0.99
             make = lambda lr: keras.optimizers.RMSprop(lr, rho=0.99, epsilon=eps, global_clipnorm=clip)  # noqa: E731
-        self.actor_optimizer = make(c.actor_learning_rate)
-        self.critic_optimizer = make(c.critic_learning_rate)
-        self.actor_optimizer.build(self.actor_variables)
-        self.critic_optimizer.build(self.critic.trainable_variables)
+        w = self._weights()  # a save's optimiser state goes back onto the weights it was built on
+        for net, variables in (("actor", self.actor_variables), ("critic", self.critic.trainable_variables)):
+            setattr(self, f"{net}_optimizer", make(getattr(c, f"{net}_learning_rate")))
+            model_files.set_optimizer_arrays(net, getattr(self, f"{net}_optimizer"), variables, saved, w)
         self._policy = FastForward(self.actor, self.observation_space)
         if c.use_sde:
             self._actor_with_features = networks.with_last_features(self.actor)
@@ -205,7 +208,8 @@ class ActorCritic(Agent):
                 entropy = tf.reduce_mean(gaussian_entropy(log_std))
             actor_loss = -tf.reduce_mean(advantages * log_prob) - c.entropy_coef * entropy
             actor_loss += networks.penalty(self.actor)  # regularisers, as Keras's fit adds them
-        actor_grads = actor_tape.gradient(actor_loss, self.actor_variables)
+        actor_variables = self.actor_variables
+        actor_grads = actor_tape.gradient(actor_loss, actor_variables)
 
         if c.clip_jointly:  # SB3's one optimiser: one norm over both networks' gradients
             critic_grads = [g * (2.0 * c.value_coef) for g in critic_grads]
@@ -213,7 +217,7 @@ class ActorCritic(Agent):
                 both, _ = tf.clip_by_global_norm(actor_grads + critic_grads, c.max_grad_norm)
                 actor_grads, critic_grads = both[: len(actor_grads)], both[len(actor_grads) :]
         networks.apply_gradients(self.critic_optimizer, critic_grads, self.critic.trainable_variables)
-        networks.apply_gradients(self.actor_optimizer, actor_grads, self.actor_variables)
+        networks.apply_gradients(self.actor_optimizer, actor_grads, actor_variables)
 
         return {
             "actor_loss": actor_loss,
@@ -306,8 +310,8 @@ class ActorCritic(Agent):
         model_files.save_models({"actor": self.actor, "critic": self.critic}, folder)
         np.savez(
             folder / "optimizers.npz",
-            **model_files.optimizer_arrays("actor", self.actor_optimizer),
-            **model_files.optimizer_arrays("critic", self.critic_optimizer),
+            **model_files.optimizer_arrays("actor", self.actor_optimizer, self._weights()),
+            **model_files.optimizer_arrays("critic", self.critic_optimizer, self._weights()),
         )
         state = self.obs_moments.arrays()
         if self.reward_normalizer is not None:
@@ -341,9 +345,4 @@ class ActorCritic(Agent):
                 raise ValueError("state.npz lacks a log_std of the action space's shape")
             self.log_std.assign(extra["log_std"])
         self.actor, self.critic = state["actor"], state["critic"]
-        self._compile()
-        arrays = state["optimizers"]
-        model_files.set_optimizer_arrays("actor", self.actor_optimizer, self.actor_variables, arrays)
-        model_files.set_optimizer_arrays(
-            "critic", self.critic_optimizer, self.critic.trainable_variables, arrays
-        )
+        self._compile(state["optimizers"])

@@ -160,14 +160,19 @@ class DDPG(OffPolicyAgent):
                 )
 
     def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
-        # Each variable once: twins that share a layer (an encoder, say) must not step it twice an update.
-        critic_variables = list(
-            {id(v): v for critic in self.critics for v in critic.trainable_variables}.values()
-        )
         return {
             "actor_optimizer": (self._adam(), self.actor.trainable_variables),
-            "critic_optimizer": (self._adam(), critic_variables),  # TD3: one Adam over both twins, as SB3
+            "critic_optimizer": (
+                self._adam(),
+                self.critic_variables,
+            ),  # TD3: one Adam over both twins, as SB3
         }
+
+    @property
+    def critic_variables(self) -> list[Any]:
+        """What the critics' optimiser steps (read when the update is traced: a layer frozen before stays so),
+        each variable once: twins that share a layer (an encoder, say) must not step it twice an update."""
+        return list({id(v): v for critic in self.critics for v in critic.trainable_variables}.values())
 
     def _adam(self) -> keras.optimizers.Optimizer:
         return keras.optimizers.Adam(self.config.learning_rate, epsilon=1e-8)  # torch's epsilon, as SB3

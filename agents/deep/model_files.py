@@ -191,17 +191,41 @@ def load_model(path: Path) -> keras.Model:
     return model
 
 
-def optimizer_arrays(prefix: str, optimizer: keras.optimizers.Optimizer) -> dict[str, np.ndarray]:
-    """An optimiser's state (iteration count, slots) as named arrays for an .npz file."""
-    return {f"{prefix}/{i}": v.numpy() for i, v in enumerate(optimizer.variables)}
+def optimizer_arrays(
+    prefix: str, optimizer: keras.optimizers.Optimizer, pool: list[Any] | None = None
+) -> dict[str, np.ndarray]:
+    """An optimiser's state (iteration count, slots) as named arrays for an .npz file, and which of `pool`
+    (the agent's weights) it was built on: a layer frozen since (trainable=False) keeps its slots."""
+    arrays = {f"{prefix}/{i}": v.numpy() for i, v in enumerate(optimizer.variables)}
+    index = {id(v): i for i, v in reversed(list(enumerate(pool or [])))}  # a shared weight: its first place
+    built_on = [index.get(id(v)) for v in optimizer._trainable_variables]
+    if pool is not None and None not in built_on:
+        arrays[f"{prefix}/built_on"] = np.asarray(built_on, np.int64)
+    return arrays
 
 
 def set_optimizer_arrays(
-    prefix: str, optimizer: keras.optimizers.Optimizer, variables: list[Any], arrays: dict[str, np.ndarray]
+    prefix: str,
+    optimizer: keras.optimizers.Optimizer,
+    variables: list[Any],
+    arrays: dict[str, np.ndarray] | None,
+    pool: list[Any] | None = None,
 ) -> None:
-    """Build the optimiser for `variables`, then restore its state, checking every shape first."""
+    """Build the optimiser for the variables it was saved built on (indices into `pool`; `variables` in a save
+    without them, or with no `arrays`), then restore its state, checking every shape first."""
+    built_on = None if arrays is None or pool is None else arrays.get(f"{prefix}/built_on")
+    if built_on is not None:
+        if (
+            built_on.ndim != 1
+            or built_on.dtype.kind not in "iu"
+            or not all(0 <= i < len(pool) for i in built_on)
+        ):
+            raise ValueError(f"optimizer state {prefix}/built_on does not fit the networks")
+        variables = [pool[int(i)] for i in built_on]
     if not optimizer.built:
         optimizer.build(variables)
+    if arrays is None:
+        return
     slots = optimizer.variables
     saved = [arrays.get(f"{prefix}/{i}") for i in range(len(slots))]
     for i, (slot, value) in enumerate(zip(slots, saved, strict=True)):

@@ -77,13 +77,15 @@ class OffPolicyAgent(Agent):
             networks.finalize_weights(target)
             self.target_networks[name] = target
         self.optimizers = self._make_optimizers()
-        for name, (optimizer, variables) in self.optimizers.items():
-            if optimizer_arrays is None:
-                optimizer.build(variables)
-            else:
-                model_files.set_optimizer_arrays(name, optimizer, variables, optimizer_arrays)
+        for name, (optimizer, variables) in self.optimizers.items():  # a save's: on what it was built on
+            model_files.set_optimizer_arrays(name, optimizer, variables, optimizer_arrays, self._weights())
         self._compile()
         self._acting = FastForward(getattr(self, self.acting_network), self.observation_space)
+
+    def _weights(self) -> list[Any]:
+        """Every weight of the online networks, in order: a save records the places of what each optimiser
+        was built on, so a layer frozen since (trainable=False) does not make its state unloadable."""
+        return [w for name in self.networks for w in getattr(self, name).weights]
 
     # ---- what subclasses provide ----------------------------------------------------------------------
     def _check_networks(self) -> None:
@@ -180,7 +182,7 @@ class OffPolicyAgent(Agent):
         np.savez(folder / "targets.npz", **targets)
         optimizers: dict[str, np.ndarray] = {}
         for name, (optimizer, _) in self.optimizers.items():
-            optimizers.update(model_files.optimizer_arrays(name, optimizer))
+            optimizers.update(model_files.optimizer_arrays(name, optimizer, self._weights()))
         np.savez(folder / "optimizers.npz", **optimizers)
         np.savez(folder / "replay.npz", **self.replay_buffer.state())
         np.savez(folder / "state.npz", **self._extra_state())

@@ -118,7 +118,7 @@ class TD3(DDPG):
         c = self.config
         actor, critic_1, critic_2 = self.actor, self.critic, self.critic_2
         actor_optimizer = self.optimizers["actor_optimizer"][0]
-        critic_optimizer, critic_variables = self.optimizers["critic_optimizer"]
+        critic_optimizer, critic_variables = self.optimizers["critic_optimizer"][0], self.critic_variables
         critic_loss_sum, actor_loss_sum, actor_updates = tf.constant(0.0), tf.constant(0.0), tf.constant(0.0)
         for i in tf.range(c.gradient_steps):
             y = self.td_targets(rewards[i], next_obs[i], terminated[i], smoothing[i])
