@@ -220,3 +220,21 @@ def test_training_explores_with_the_weights_a_user_set() -> None:
     head.set_weights([np.zeros_like(head.kernel.numpy()), np.array([0.0, 1.0], np.float32)])
     agent.learn(60)
     np.testing.assert_array_equal(agent.replay_buffer.actions[:60], 1)
+
+
+def test_assigning_another_model_to_a_network_attribute_is_refused_naming_the_fix() -> None:
+    """`agent.actor = model` used to be taken silently and ignored: predict and the updates kept the model the
+    agent was built with (its traced update, optimiser and numpy copy)."""
+    from agents import TD3
+
+    agent, other = ActorCritic("CartPole-v1", seed=0), ActorCritic("CartPole-v1", seed=1)
+    fix = r"copy weights in with agent.actor.set_weights\(model.get_weights\(\)\)"
+    with pytest.raises(AttributeError, match=rf"ActorCritic.actor cannot be replaced .*{fix}"):
+        agent.actor = other.actor
+    agent.actor = agent.actor  # the model it has: nothing to refuse
+    with pytest.raises(AttributeError, match=r"DQN.q_network cannot be replaced"):
+        DQN("CartPole-v1", seed=0).q_network = other.critic
+    td3 = TD3("Pendulum-v1", seed=0)
+    with pytest.raises(AttributeError, match=r"TD3.critic_2 cannot be replaced"):
+        td3.critic_2 = td3.critic
+    assert td3.critics == [td3.critic, td3.critic_2] and td3.critic is not td3.critic_2

@@ -47,6 +47,7 @@ class ActorCritic(Agent):
     Config = ActorCriticConfig
     retired_hyperparameters: ClassVar[dict[str, Any]] = {"vectorization": "sync"}  # 0.1's next-step autoreset
     max_seed = networks.MAX_SEED  # Keras's limit
+    actor, critic = model_files.Network(), model_files.Network()
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
@@ -344,5 +345,5 @@ class ActorCritic(Agent):
             if "log_std" not in extra or extra["log_std"].shape != tuple(self.log_std.shape):
                 raise ValueError("state.npz lacks a log_std of the action space's shape")
             self.log_std.assign(extra["log_std"])
-        self.actor, self.critic = state["actor"], state["critic"]
+        model_files.install(self, actor=state["actor"], critic=state["critic"])
         self._compile(state["optimizers"])

@@ -25,7 +25,7 @@ import tensorflow as tf
 
 from agents import config as cfg
 from agents.config import linear_schedule
-from agents.deep import bounds, graph_calls, networks
+from agents.deep import bounds, graph_calls, model_files, networks
 from agents.deep.noise import make_noise
 from agents.deep.off_policy import OffPolicyAgent
 from agents.env_checks import check_space
@@ -90,6 +90,7 @@ class DDPG(OffPolicyAgent):
     Config = DDPGConfig
     networks: ClassVar[dict[str, str]] = {"actor": "build_actor", "critic": "build_critic"}
     acting_network = "actor"
+    actor, critic = model_files.Network(), model_files.Network()
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:

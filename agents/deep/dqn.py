@@ -122,6 +122,7 @@ class DQN(OffPolicyAgent):
     Config = DQNConfig
     networks: ClassVar[dict[str, str]] = {"q_network": "build_q_network"}
     acting_network = "q_network"
+    q_network = model_files.Network()
     _target_stale = False
     """True when the online network has changed since the target last moved towards it."""
 

@@ -18,6 +18,44 @@ import numpy as np
 from agents import saving
 
 
+class Network:
+    """An agent's network attribute (`agent.actor`, `.q_network`, ...): the keras.Model in use; assigning
+    another model is refused by name. Why: the agent's traced update, optimiser state, numpy copy for acting
+    and target networks all belong to the model it was built with, so a new one would be silently ignored.
+    The agent itself swaps in loaded networks with `install`."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name, self.key = name, f"_network_{name}"
+
+    def __get__(self, agent: Any, owner: type | None = None) -> Any:
+        if agent is None:
+            return self
+        try:
+            return agent.__dict__[self.key]
+        except KeyError:
+            raise AttributeError(f"{type(agent).__name__} has no {self.name} yet") from None
+
+    def __set__(self, agent: Any, model: Any) -> None:
+        current = agent.__dict__.get(self.key)
+        if current is not None and model is not current:
+            raise AttributeError(
+                f"{type(agent).__name__}.{self.name} cannot be replaced (the agent's update, optimiser and "
+                f"acting are built on its model): copy weights in with agent.{self.name}.set_weights("
+                "model.get_weights()), or override the build method in a subclass"
+            )
+        agent.__dict__[self.key] = model
+
+
+def install(agent: Any, **models: keras.Model) -> None:
+    """Set the agent's networks, replacing any it had (a load's)."""
+    for name, model in models.items():
+        slot = getattr(type(agent), name, None)
+        if isinstance(slot, Network):
+            agent.__dict__[slot.key] = model
+        else:  # a subclass's network of its own name, without the guard
+            setattr(agent, name, model)
+
+
 def save_model(model: keras.Model, path: Path) -> None:
     """`model.save(path)`, refused first if Keras could not load the file back (`check_loadable`).
 

@@ -64,8 +64,7 @@ class OffPolicyAgent(Agent):
         optimizer_arrays: dict[str, np.ndarray] | None,
     ) -> None:
         """Use these online networks: their targets (copies, or the saved weights), optimisers, update."""
-        for name, model in online.items():
-            setattr(self, name, model)
+        model_files.install(self, **online)
         self._check_networks()
         self.target_networks = {}
         for name, model in online.items():

@@ -19,7 +19,7 @@ import numpy as np
 import tensorflow as tf
 
 from agents import config as cfg
-from agents.deep import graph_calls, networks
+from agents.deep import graph_calls, model_files, networks
 from agents.deep.ddpg import DDPG, DDPGConfig
 from agents.replay import Batch
 
@@ -50,6 +50,7 @@ class TD3(DDPG):
         "critic": "build_critic",
         "critic_2": "build_critic",
     }
+    critic_2 = model_files.Network()
 
     @property
     def critics(self) -> list[keras.Model]:
