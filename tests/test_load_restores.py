@@ -96,3 +96,18 @@ def test_a_layer_frozen_after_the_agent_is_built_stays_frozen_and_its_save_loads
         first.actor.get_weights() if cls is not DQN else first.q_network.get_weights(),
         second.actor.get_weights() if cls is not DQN else second.q_network.get_weights(),
     )
+
+
+@pytest.mark.parametrize("network", ["actor", "critic"])
+def test_an_actor_critic_network_frozen_whole_stays_frozen_while_the_other_trains(network: str) -> None:
+    """`agent.critic.trainable = False` (a critic trained elsewhere) stopped the first update with Keras's
+    "not enough values to unpack (expected 2, got 0)"; a frozen actor was stepped all the same."""
+    agent = ActorCritic("CartPole-v1", seed=0, n_envs=2, n_steps=5)
+    frozen = getattr(agent, network)
+    other = agent.critic if network == "actor" else agent.actor
+    frozen.trainable = False
+    before, other_before = frozen.get_weights(), other.get_weights()
+    agent.learn(40)  # 4 updates
+    assert_same(frozen.get_weights(), before)
+    assert all(not np.array_equal(a, b) for a, b in zip(other.get_weights(), other_before, strict=True))
+    assert int(agent.actor_optimizer.iterations) == int(agent.critic_optimizer.iterations) == 4

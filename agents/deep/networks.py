@@ -78,8 +78,7 @@ def resolve_dtype_policy(policy: str, cpuinfo: Path = Path("/proc/cpuinfo")) -> 
 
     Why: bfloat16 products made TD3's update loop 1.1-1.45x as fast on CPUs with AVX-512 BF16 (report seeds
     1000-1003) and 0.85x as fast on AVX2 ones, which convert every operand (README, DDPG and TD3). Read from
-    `cpuinfo` (Linux); where it cannot be read, float32.
-    """
+    `cpuinfo` (Linux); where it cannot be read, float32."""
     if policy != "auto":
         return policy
     try:
@@ -208,8 +207,7 @@ def with_last_features(model: keras.Model) -> keras.Model:
     """The same layers as `model`, giving [the features its last layer maps to its output, its output].
 
     gSDE draws its noise from the actor's last features; this model reads them in the same call that
-    gives the mean, sharing the actor's weights.
-    """
+    gives the mean, sharing the actor's weights."""
     last = model.layers[-1]
     if not isinstance(last.input, keras.KerasTensor) or len(last.input.shape) != 2:
         raise ValueError(f"the {model.name}'s last layer must map one feature vector to its output")
@@ -259,6 +257,9 @@ def apply_gradients(optimizer: keras.optimizers.Optimizer, grads: list[Any], var
     and 0.60 s without (`bench/vs_sb3.py --only startup --baseline /tmp/old`, both trees in one run: the
     start-up table of bench/results.md at commit dee2166). Other optimisers go through Keras unchanged.
     """
+    if not variables:  # a network frozen whole (trainable=False): nothing to step, but the count goes on
+        optimizer.iterations.assign_add(1)  # (learning-rate decay and TD3's policy_delay read it)
+        return
     torch_epsilon = getattr(optimizer, "epsilon_inside_correction", False)
     if not _fusable_adam(optimizer):
         if torch_epsilon:  # Keras' own step would put epsilon outside the bias correction
@@ -335,8 +336,7 @@ def select(values: tf.Tensor, indices: tf.Tensor) -> tf.Tensor:
 
     A one-hot mask, not `tf.gather(..., batch_dims=1)`: the same numbers (adding zeros is exact) and the
     same gradient, but gather's gradient took about 0.1 s of tracing the ActorCritic's first update on
-    CartPole (0.51 against 0.38 s for the first learn() with this and `gae_advantages(unstack=)`).
-    """
+    CartPole (0.51 against 0.38 s for the first learn() with this and `gae_advantages(unstack=)`)."""
     mask = tf.one_hot(indices, int(values.shape[-1]), dtype=values.dtype)
     return tf.reduce_sum(mask * values, axis=-1)
 
