@@ -111,3 +111,37 @@ def test_an_actor_critic_network_frozen_whole_stays_frozen_while_the_other_train
     assert_same(frozen.get_weights(), before)
     assert all(not np.array_equal(a, b) for a, b in zip(other.get_weights(), other_before, strict=True))
     assert int(agent.actor_optimizer.iterations) == int(agent.critic_optimizer.iterations) == 4
+
+
+@pytest.mark.parametrize(
+    ("cls", "env", "network", "extra"),
+    [
+        (ActorCritic, "CartPole-v1", "actor", {"n_envs": 2, "n_steps": 5}),
+        (DQN, "CartPole-v1", "q_network", {"learning_starts": 20, "batch_size": 8}),
+        (TD3, "Pendulum-v1", "critic", {"learning_starts": 20, "batch_size": 8}),
+    ],
+)
+def test_a_layer_frozen_between_two_learns_is_frozen_from_the_second(
+    cls: type, env: str, network: str, extra: dict
+) -> None:
+    """The update is traced at the first learn(); a freeze after it went unseen (the layer trained on) until a
+    save and load. A layer made trainable that was frozen when built has no optimiser state: refused."""
+    agent = cls(env, seed=0, **extra).learn(40)
+    layer = getattr(agent, network).get_layer("hidden_0")
+    layer.trainable = False
+    start = layer.kernel.numpy().copy()
+    agent.learn(40)
+    np.testing.assert_array_equal(layer.kernel.numpy(), start)
+    builder = {"actor": "build_actor", "q_network": "build_q_network", "critic": "build_critic"}[network]
+
+    def frozen_when_built(self) -> keras.Model:
+        model = getattr(cls, builder)(self)
+        model.get_layer("hidden_0").trainable = False
+        return model
+
+    fresh = type(f"Frozen{cls.__name__}", (cls,), {builder: frozen_when_built})(env, seed=0, **extra).learn(
+        40
+    )
+    getattr(fresh, network).get_layer("hidden_0").trainable = True
+    with pytest.raises(ValueError, match=r"was made trainable after the agent was built"):
+        fresh.learn(40)

@@ -139,11 +139,10 @@ class ActorCritic(Agent):
         flag_spec = tf.TensorSpec(grid, tf.float32)
         action_spec = tf.TensorSpec((*grid, *r.action_shape), tf.as_dtype(r.action_dtype))
         # _update_step's arguments: obs, next_obs, actions, rewards, terminated, done
-        signature = [obs_spec, obs_spec, action_spec, flag_spec, flag_spec, flag_spec]
-        # Traced once for these fixed shapes; the concrete function is called with tensors directly, which
-        # skips tf.function's argument matching (about 0.4 ms a call, bench/profile_agent.py).
-        self._update = tf.function(self._update_step, input_signature=signature, autograph=False)
-        self._update_graph: Any = None
+        self._signature = [obs_spec, obs_spec, action_spec, flag_spec, flag_spec, flag_spec]
+        self._update = tf.function(self._update_step, input_signature=self._signature, autograph=False)
+        optimizers = [self.actor_optimizer, self.critic_optimizer]  # traced at the first update
+        self._update_graph, self._retrace = None, model_files.Retrace([self.actor, self.critic], optimizers)
 
     def _check_outputs(self) -> None:
         n_out = int(self.action_space.n) if self.discrete_actions else int(self.action_space.shape[0])
@@ -276,11 +275,15 @@ class ActorCritic(Agent):
 
     def _after_learn(self) -> None:  # a learn() ending inside a rollout: its rows are checked now
         self.rollout.refuse_non_finite(self.num_timesteps)
+        self._retrace.due = True  # a layer frozen before the next learn() is seen at its first update
 
     def _learn_from_rollout(self) -> None:
         r = self.rollout
         r.refuse_non_finite(self.num_timesteps)
-        if self._update_graph is None:  # Grappler off: 0.05 s less start-up (agents/deep/graph_calls.py)
+        if self._retrace.stale():  # a layer frozen since the last learn(): the update is traced anew
+            self._update = tf.function(self._update_step, input_signature=self._signature, autograph=False)
+            self._update_graph = None
+        if self._update_graph is None:  # called bare, no Grappler: agents/deep/graph_calls.py
             self._update_graph = graph_calls.without_grappler(self._update.get_concrete_function())
         batch = (r.obs, r.next_obs, r.actions, r.rewards, r.terminated, r.done)
         result = self._update_graph(*(tf.constant(x) for x in batch))
@@ -329,11 +332,8 @@ class ActorCritic(Agent):
             state.update(obs_count=stats[0, 0], obs_mean=stats[1], obs_var=stats[2])
         if "obs_mean" not in state:
             raise ValueError(f"{folder}/state.npz lacks the observation statistics")
-        return {
-            **model_files.load_models(folder, ("actor", "critic")),
-            "optimizers": saving.load_npz(folder / "optimizers.npz"),
-            "state": state,
-        }
+        models = model_files.load_models(folder, ("actor", "critic"))
+        return {**models, "optimizers": saving.load_npz(folder / "optimizers.npz"), "state": state}
 
     def _set_state(self, state: dict[str, Any]) -> None:
         """Adopt the saved networks (a subclass's architecture comes back as saved), then their optimisers."""

@@ -80,6 +80,8 @@ class OffPolicyAgent(Agent):
             model_files.set_optimizer_arrays(name, optimizer, variables, optimizer_arrays, self._weights())
         self._compile()
         self._acting = FastForward(getattr(self, self.acting_network), self.observation_space)
+        online_networks = [getattr(self, name) for name in self.networks]
+        self._retrace = model_files.Retrace(online_networks, [o for o, _ in self.optimizers.values()])
 
     def _weights(self) -> list[Any]:
         """Every weight of the online networks, in order: a save records the places of what each optimiser
@@ -155,6 +157,8 @@ class OffPolicyAgent(Agent):
 
     def _train(self) -> None:
         c = self.config
+        if self._retrace.stale():  # a layer frozen since the last learn(): the update is made anew
+            self._compile()
         indices = self.replay_buffer.sample_indices((c.gradient_steps, c.batch_size), self.rng)
         result = self._update_block(self.replay_buffer.gather(indices))
         weights = result.pop("acting_weights")
@@ -163,6 +167,9 @@ class OffPolicyAgent(Agent):
         self._losses = losses
         if self._acting.in_numpy:
             self._acting.refresh([w.numpy() for w in weights])
+
+    def _after_learn(self) -> None:
+        self._retrace.due = True  # the next learn() checks its networks' trainable weights once
 
     def train_metrics(self) -> dict[str, float]:
         """Losses of the last block of updates (none before the first)."""

@@ -77,7 +77,8 @@ class TD3(DDPG):
     def _compile(self) -> None:
         c = self.config
         smoothing = tf.TensorSpec((c.gradient_steps, c.batch_size, *self.action_space.shape), tf.float32)
-        self._actor_loss = tf.Variable(0.0, trainable=False, name="actor_loss")
+        if not hasattr(self, "_actor_loss"):  # kept when the update is made anew (a layer frozen since)
+            self._actor_loss = tf.Variable(0.0, trainable=False, name="actor_loss")
         self._update = tf.function(self._update_step, input_signature=[*self._batch_signature(), smoothing])
         self._run_update = graph_calls.concrete(self._update)
 
