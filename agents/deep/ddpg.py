@@ -161,13 +161,9 @@ class DDPG(OffPolicyAgent):
                 )
 
     def _make_optimizers(self) -> dict[str, tuple[keras.optimizers.Optimizer, list[Any]]]:
-        return {
-            "actor_optimizer": (self._adam(), self.actor.trainable_variables),
-            "critic_optimizer": (
-                self._adam(),
-                self.critic_variables,
-            ),  # TD3: one Adam over both twins, as SB3
-        }
+        actor_optimizer = (self._adam(), self.actor.trainable_variables)
+        critic_optimizer = (self._adam(), self.critic_variables)  # TD3: one Adam over both twins, as SB3
+        return {"actor_optimizer": actor_optimizer, "critic_optimizer": critic_optimizer}
 
     @property
     def critic_variables(self) -> list[Any]:
