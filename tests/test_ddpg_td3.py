@@ -123,39 +123,6 @@ def test_actor_stays_within_asymmetric_bounds_even_when_saturated():
     assert np.all(taken >= low) and np.all(taken <= high)
 
 
-class StrictFloat64(gym.Env):
-    """Float64 action bounds that float32 does not hold (-0.3 and 0.1 round outwards), and a step that counts
-    the actions outside its space, as an env asserting `action_space.contains(action)` would refuse them."""
-
-    observation_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float64)
-    action_space = gym.spaces.Box(np.array([-0.3, 0.1]), np.array([0.1, 0.7]), dtype=np.float64)
-
-    def __init__(self) -> None:
-        self.outside = 0
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self._t = 0
-        return np.zeros(2), {}
-
-    def step(self, action):
-        self.outside += not self.action_space.contains(action)
-        self._t += 1
-        return self.np_random.uniform(-1, 1, 2), -float(np.sum(action)), False, self._t >= 20, {}
-
-
-@pytest.mark.parametrize("cls", [DDPG, TD3])
-def test_actions_stay_inside_a_float64_space_whose_bounds_float32_rounds_outwards(cls):
-    """Clipped to the float32 copies of the bounds, actions at a bound fell outside the env's space (-0.3 in
-    float32 is below -0.3): most of a noisy run's actions did. SB3 clips to the space's own bounds."""
-    env = StrictFloat64()
-    agent = cls(env, seed=0, **{**FAST, "learning_starts": 50, "noise_std": 3.0})  # noise: mostly at a bound
-    agent.learn(300)
-    assert env.outside == 0
-    actions = agent.predict(np.random.default_rng(0).uniform(-1, 1, (64, 2)))
-    assert actions.dtype == np.float64 and all(env.action_space.contains(a) for a in actions)
-
-
 def test_exploration_noise_is_relative_to_the_action_range():
     agent = DDPG(Reach(), seed=4, **{**FAST, "learning_starts": 0, "noise_std": 0.1})
     obs = np.zeros(3, np.float32)

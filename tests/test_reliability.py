@@ -248,7 +248,11 @@ def cli(saves, tmp_path_factory: pytest.TempPathFactory) -> dict:
         "lambda actor": (["--evaluate", str(hostile), "--episodes", "1"], ""),
         "other spaces": (["--evaluate", str(saves["DQN"]), "--env", "Acrobot-v1"], ""),
         "nan reward actor-critic": ([*nan, "--out", str(tmp / "nan-ac")], NAN_ENV),
-        "nan reward dqn": ([*nan, "--agent", "dqn", "--out", str(tmp / "nan-dqn")], NAN_ENV),
+        # learning_starts below the budget: a budget within it is warned of (a second line, not this test's)
+        "nan reward dqn": (
+            [*nan, "--agent", "dqn", "--set", "learning_starts=100", "--out", str(tmp / "nan-dqn")],
+            NAN_ENV,
+        ),
     }
     bad = {name: start(*args, cwd=tmp, prelude=prelude) for name, (args, prelude) in cases.items()}
     run = tmp / "run"
