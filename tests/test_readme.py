@@ -30,8 +30,9 @@ def test_the_readme_has_its_three_python_examples() -> None:
     assert [b.splitlines()[0] for b in BLOCKS] == [
         "import gymnasium as gym",
         "import keras",
-        'env = gym.make("RobotMaze-v0", random_map=8, map_seed=1003)  # 8x8; or random_map=[rows, cols]',
+        "import gymnasium as gym",
     ]
+    assert "random_map=8, map_seed=1003" in BLOCKS[2]
 
 
 @pytest.mark.slow
@@ -50,4 +51,4 @@ def test_the_tour_trains_solves_saves_and_loads(tmp_path: Path) -> None:
 def test_extending_and_random_map_examples_run(tmp_path: Path) -> None:
     _run(BLOCKS[1], tmp_path)
     assert (tmp_path / "saves" / "wide" / "actor.keras").is_file()
-    _run("import gymnasium as gym\nimport envs\n" + BLOCKS[2] + "print(env.unwrapped.desc)", tmp_path)
+    _run(BLOCKS[2] + "print(env.unwrapped.desc)", tmp_path)  # as written: its own imports
