@@ -86,6 +86,15 @@ def greedy_episode_return(agent: Any, env: gym.Env) -> float | None:
     return float(start @ envs.horizon_return(env, greedy, limit))
 
 
+def stop_note(value: float | None) -> str:
+    """The return line's note of a run stopped as solved. With a model the stop was the greedy policy's exact
+    expected return reaching the threshold (`value`), which the final episodes' sampled mean can still fall
+    short of (slippery FrozenLake: worth 0.730, 0.65 over 20 episodes), so the note gives the value."""
+    if value is None:
+        return " - stopped at the first solved evaluation"
+    return f" - stopped when its greedy policy's exact expected return reached the threshold: {value:.3g}"
+
+
 def exact_line(check: dict[str, Any]) -> str:
     """One line for the run's report."""
     head = f"exact check (value iteration, gamma {check['gamma']:g}): the greedy policy"

@@ -1,10 +1,9 @@
 """One training run as train.py makes it: a run folder, evaluations, checkpoints, the best model, metrics and
 figures. `start_run` trains a new run, `resume_run` continues one; both return the JSON result.
 
-A run folder holds model/ (the final save), checkpoint/ (the latest periodic save), best/ (the best
-evaluated save), run.json (the run's settings and progress), metrics.csv, tensorboard/,
-learning_curve.png and, for RobotMaze-v0, policy.png.
-"""
+A run folder holds model/ (the final save), checkpoint/ (the latest periodic save), best/ (the best evaluated
+save), run.json (the run's settings and progress), metrics.csv, tensorboard/, learning_curve.png and, for
+RobotMaze-v0, policy.png."""
 
 from __future__ import annotations
 
@@ -25,7 +24,7 @@ from agents.base import read_config
 from agents.evaluation import evaluate
 from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset, preset_timesteps
 from experiment import figures, folder_lock, maze_figures
-from experiment.exact import exact_check, exact_line
+from experiment.exact import exact_check, exact_line, greedy_episode_return, stop_note
 from experiment.inputs import UsageError, check_env_id, make_env, positive_count
 from experiment.quiet import quiet_agent_class, quiet_tensorflow
 from experiment.training import Checks, Session, learn_with_checks
@@ -297,7 +296,8 @@ def train(
     figures.learning_curve(out / "metrics.csv", out / "learning_curve.png", title=title, threshold=threshold)
     if spec.env == "RobotMaze-v0":
         maze_figures.policy_map(agent, eval_env, out / "policy.png")
-    result = {**report(agent, run, out, returns, eval_env), "stopped_when_solved": solved}
+    value = greedy_episode_return(agent, eval_env) if solved else None  # what confirmed a stop, with a model
+    result = report(agent, run, out, returns, eval_env) | {"stopped_when_solved": solved, "stop_value": value}
     if verbose:
         print(f"{summary_line(result)}\nrun folder: {out}")
     return result
@@ -345,5 +345,5 @@ def summary_line(result: dict[str, Any]) -> str:
     if result["reward_threshold"] is not None:
         verdict = "solved" if result["solved"] else "not solved"
         line += f" ({verdict}: threshold {result['reward_threshold']:g})"
-    line += " - stopped at the first solved evaluation" if result.get("stopped_when_solved") else ""
+    line += stop_note(result.get("stop_value")) if result.get("stopped_when_solved") else ""
     return line + (f"\n{exact_line(result['exact'])}" if result.get("exact") else "")
