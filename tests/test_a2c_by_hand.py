@@ -125,3 +125,26 @@ def test_one_row_of_advantages_is_left_as_it_is() -> None:
     ]
     for a, b in zip(agents[0].actor.weights, agents[1].actor.weights, strict=True):
         np.testing.assert_array_equal(a.numpy(), b.numpy())
+
+
+class NoisyCriticAC(ActorCritic):
+    """The default critic with GaussianNoise of sd 1 on its output, a layer active only in training. It is
+    made after the critic's weights, so both agents draw the same initial weights."""
+
+    def build_critic(self) -> keras.Model:
+        critic = super().build_critic()
+        return keras.Model(critic.inputs, keras.layers.GaussianNoise(1.0)(critic.outputs[0]), name="critic")
+
+
+def test_the_advantages_come_from_a_noisy_critic_as_it_acts_not_from_its_training_noise() -> None:
+    """SB3 computes the values its advantages start from in inference mode, as our off-policy agents compute
+    their targets: Dropout or noise in a user's critic must not reach the actor's update. The first update
+    of the actor is then the plain critic's, bit for bit (it read V(s) with the noise on)."""
+    kwargs = dict(seed=3, n_envs=2, n_steps=5, normalize_advantages=False)
+    plain, noisy = ActorCritic("CartPole-v1", **kwargs), NoisyCriticAC("CartPole-v1", **kwargs)
+    for x, y in zip(plain.critic.weights, noisy.critic.weights, strict=True):
+        np.testing.assert_array_equal(x.numpy(), y.numpy())
+    plain.learn(10), noisy.learn(10)  # one rollout, one update
+    for x, y in zip(plain.actor.weights, noisy.actor.weights, strict=True):
+        np.testing.assert_array_equal(x.numpy(), y.numpy())
+    assert noisy.critic.get_layer(index=-1).__class__ is keras.layers.GaussianNoise

@@ -4,10 +4,9 @@ Setup builds the two small functional models (`build_actor`, `build_critic`), ea
 Training runs `n_envs` envs side by side for `n_steps` steps, then makes one update in which the critic's
 TD error delta = r + gamma V(s') - V(s) (n-step / GAE form) drives both networks: the critic descends
 delta^2 / 2, the actor ascends delta * log pi(a|s) (delta held constant) plus `entropy_coef` times the
-policy's entropy. Prediction runs the actor (argmax of the logits, or the Gaussian mean).
-
-Non-finite numbers are refused where they enter: observations and rewards once per rollout (the error
-names the env step), the losses after every update.
+policy's entropy. Prediction runs the actor (argmax of the logits, or the Gaussian mean). Non-finite numbers
+are refused where they enter: observations and rewards once per rollout (the error names the env step), the
+losses after every update.
 """
 
 from __future__ import annotations
@@ -169,11 +168,14 @@ class ActorCritic(Agent):
 
         with tf.GradientTape() as critic_tape:
             # One critic call on both halves: the graph's op count, not its arithmetic, is an update's cost.
-            values = tf.squeeze(self.critic(tf.concat([flat_obs, flat_next_obs], 0), training=True), -1)
-            value, next_value = tf.split(values, 2)
+            both = tf.concat([flat_obs, flat_next_obs], 0)
+            value, next_value = tf.split(tf.squeeze(self.critic(both, training=True), -1), 2)
+            held = value  # V(s) of the advantages: a Dropout/BatchNorm critic's as it acts, as SB3's
+            if model_files.acts_otherwise_in_training(self.critic):
+                held, next_value = tf.split(tf.squeeze(self.critic(both, training=False), -1), 2)
             advantages = gae_advantages(
                 rewards,
-                tf.reshape(tf.stop_gradient(value), grid),
+                tf.reshape(tf.stop_gradient(held), grid),
                 tf.reshape(tf.stop_gradient(next_value), grid),
                 terminated,
                 done,
@@ -183,7 +185,7 @@ class ActorCritic(Agent):
                 unstack=tf.unstack,
             )
             advantages = tf.reshape(advantages, [-1])
-            returns = advantages + tf.stop_gradient(value)
+            returns = advantages + tf.stop_gradient(held)
             error = returns - value
             per_step = 0.5 * tf.square(error)
             if c.critic_loss == "huber":
@@ -242,10 +244,9 @@ class ActorCritic(Agent):
         return out + gsde_noise(self._features(obs), theta)
 
     def _env_actions(self, actions: np.ndarray) -> np.ndarray:
-        space = self.action_space
         if self.discrete_actions:
-            return actions.astype(np.int64) + space.start
-        return np.clip(actions, space.low, space.high).astype(space.dtype)
+            return actions.astype(np.int64) + self.action_space.start
+        return np.clip(actions, self.action_space.low, self.action_space.high).astype(self.action_space.dtype)
 
     def _step(self) -> list[tuple[float, int]]:
         """One step of every env, stored at row t of the rollout; the update runs when the rollout is full."""
@@ -287,9 +288,8 @@ class ActorCritic(Agent):
             self._update_graph = graph_calls.without_grappler(self._update.get_concrete_function())
         batch = (r.obs, r.next_obs, r.actions, r.rewards, r.terminated, r.done)
         result = self._update_graph(*(tf.constant(x) for x in batch))
-        losses = {k: float(result[k]) for k in ("critic_loss", "actor_loss", "entropy")}
-        networks.check_finite(self.num_timesteps, **losses)
-        self._losses = losses
+        self._losses = {k: float(result[k]) for k in ("critic_loss", "actor_loss", "entropy")}
+        networks.check_finite(self.num_timesteps, **self._losses)
         if self.log_std is not None:
             self._log_std = result["log_std"].numpy()
         if self.config.normalize_observations and isinstance(self.observation_space, gym.spaces.Box):

@@ -230,6 +230,25 @@ def layers_of(layer: Any) -> list[Any]:
     return [layer, *(inner for child in getattr(layer, "layers", []) for inner in layers_of(child))]
 
 
+NOISE_LAYERS = (
+    keras.layers.Dropout,
+    keras.layers.AlphaDropout,
+    keras.layers.GaussianDropout,
+    keras.layers.GaussianNoise,
+)
+"""Layers that add noise only when called with training=True (Dropout's spatial forms subclass it)."""
+
+
+def acts_otherwise_in_training(model: keras.Model) -> bool:
+    """True when `model` computes otherwise with training=True: a noise layer, or a BatchNormalization that
+    Keras updates (a frozen one, as normalize_observations makes, runs in inference mode either way)."""
+    return any(
+        isinstance(layer, NOISE_LAYERS)
+        or (isinstance(layer, keras.layers.BatchNormalization) and layer.trainable)
+        for layer in layers_of(model)
+    )
+
+
 def _loadable(cls: type) -> bool:
     if cls.__module__.split(".")[0] == "keras":
         return True
