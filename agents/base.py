@@ -104,7 +104,7 @@ class Agent:
         if seed is not None and not 0 <= seed < self.max_seed:  # numpy would not name it
             raise ValueError(f"seed must be an integer in [0, {self.max_seed}) or None, got {seed!r}")
         self.seed = None if seed is None else int(seed)
-        self.num_timesteps = 0
+        self.num_timesteps, self._learn_calls = 0, 0  # learn() calls: made or not to their end
         self.episode_returns: list[float] = []
         self.episode_lengths: list[int] = []
         seeds = np.random.SeedSequence(self.seed).spawn(2)
@@ -212,6 +212,7 @@ class Agent:
         """Train for `total_timesteps` more env steps, continuing the episode in progress (a vectorised
         agent advances all its envs together, so it may overshoot by up to n_envs - 1)."""
         end = self.num_timesteps + check_count("total_timesteps", total_timesteps)
+        self._learn_calls += 1  # a deep agent checks which weights are trainable once a call
         if callback is not None:
             env_checks.check_callback(callback)
         if self.env is not self._stepped_env:  # `agent.env = other` (SB3's set_env) since the last learn()

@@ -145,3 +145,31 @@ def test_a_layer_frozen_between_two_learns_is_frozen_from_the_second(
     getattr(fresh, network).get_layer("hidden_0").trainable = True
     with pytest.raises(ValueError, match=r"was made trainable after the agent was built"):
         fresh.learn(40)
+
+
+@pytest.mark.parametrize(
+    ("cls", "network", "extra"),
+    [
+        (ActorCritic, "actor", {"n_envs": 2, "n_steps": 5}),
+        (DQN, "q_network", {"learning_starts": 20, "batch_size": 8}),
+    ],
+)
+def test_a_layer_frozen_after_a_learn_that_ended_in_an_error_is_frozen_from_the_next(
+    cls: type, network: str, extra: dict
+) -> None:
+    """The check was armed when a learn() returned: after one ended in an error (Ctrl-C in a notebook, a
+    callback's or the env's exception) a layer frozen before the next learn() trained on."""
+
+    def interrupt(agent) -> bool:
+        if agent.num_timesteps > 40:
+            raise KeyboardInterrupt
+        return True
+
+    agent = cls("CartPole-v1", seed=0, **extra)
+    with pytest.raises(KeyboardInterrupt):
+        agent.learn(1000, callback=interrupt)
+    layer = getattr(agent, network).get_layer("hidden_0")
+    layer.trainable = False
+    start = layer.kernel.numpy().copy()
+    agent.learn(60)
+    np.testing.assert_array_equal(layer.kernel.numpy(), start)

@@ -276,12 +276,11 @@ class ActorCritic(Agent):
 
     def _after_learn(self) -> None:  # a learn() ending inside a rollout: its rows are checked now
         self.rollout.refuse_non_finite(self.num_timesteps)
-        self._retrace.due = True  # a layer frozen before the next learn() is seen at its first update
 
     def _learn_from_rollout(self) -> None:
         r = self.rollout
         r.refuse_non_finite(self.num_timesteps)
-        if self._retrace.stale():  # a layer frozen since the last learn(): the update is traced anew
+        if self._retrace.stale(self._learn_calls):  # a layer frozen since the last learn(): traced anew
             self._update = tf.function(self._update_step, input_signature=self._signature, autograph=False)
             self._update_graph = None
         if self._update_graph is None:  # called bare, no Grappler: agents/deep/graph_calls.py

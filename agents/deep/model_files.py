@@ -59,22 +59,25 @@ def install(agent: Any, **models: keras.Model) -> None:
 class Retrace:
     """Which trainable weights an agent's traced update steps: a layer frozen (`trainable = False`) between
     two learn() calls is seen at the next one's first update, which the agent then traces anew (a traced
-    graph keeps the weights it was traced with). Checked once a learn(): reading the set costs about 40 us."""
+    graph keeps the weights it was traced with). Checked once a learn(): reading the set costs about 40 us.
+    The learn() is told by its count (`Agent.learn`), so one that ended in an error (Ctrl-C) counts too."""
 
     def __init__(self, models: list[keras.Model], optimizers: list[keras.optimizers.Optimizer]) -> None:
-        self.models, self.optimizers, self.due = models, optimizers, True
+        self.models, self.optimizers, self.checked_in = models, optimizers, None
         self.key = self._key()
 
     def _key(self) -> tuple[int, ...]:
         return tuple(id(v) for model in self.models for v in model.trainable_variables)
 
-    def stale(self) -> bool:
-        """True (once) when the set changed since the update was made for it; a weight made trainable that
-        no optimiser was built on is refused by name."""
-        if not self.due:
+    def stale(self, learn: int | None) -> bool:
+        """True (once) when the set changed since the update was made for it, checked at the first update of
+        each learn() (`learn`: its count); a weight made trainable that no optimiser was built on is refused
+        by name, at every learn() until it is frozen again."""
+        if learn == self.checked_in:
             return False
-        self.due, key = False, self._key()
+        key = self._key()
         if key == self.key:
+            self.checked_in = learn
             return False
         known = {id(v) for optimizer in self.optimizers for v in optimizer._trainable_variables}
         new = [v for model in self.models for v in model.trainable_variables if id(v) not in known]
@@ -83,6 +86,7 @@ class Retrace:
                 f"weight {new[0].path!r} was made trainable after the agent was built, so no optimiser has "
                 "state for it: set trainable=False in build_* only on layers that stay frozen"
             )
+        self.checked_in = learn
         self.key = key
         return True
 

@@ -157,7 +157,7 @@ class OffPolicyAgent(Agent):
 
     def _train(self) -> None:
         c = self.config
-        if self._retrace.stale():  # a layer frozen since the last learn(): the update is made anew
+        if self._retrace.stale(self._learn_calls):  # a layer frozen since the last learn(): made anew
             self._compile()
         indices = self.replay_buffer.sample_indices((c.gradient_steps, c.batch_size), self.rng)
         result = self._update_block(self.replay_buffer.gather(indices))
@@ -167,9 +167,6 @@ class OffPolicyAgent(Agent):
         self._losses = losses
         if self._acting.in_numpy:
             self._acting.refresh([w.numpy() for w in weights])
-
-    def _after_learn(self) -> None:
-        self._retrace.due = True  # the next learn() checks its networks' trainable weights once
 
     def train_metrics(self) -> dict[str, float]:
         """Losses of the last block of updates (none before the first)."""
