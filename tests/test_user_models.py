@@ -309,6 +309,23 @@ def test_td3_refuses_twin_critics_that_start_identical(initializer: str) -> None
     RepeatingDDPG("Pendulum-v1", seed=0)  # one critic: nothing to tell apart
 
 
+def test_td3_takes_twin_critics_frozen_whole_that_differ() -> None:
+    """Critics trained elsewhere and frozen (model.trainable = False) have no trainable weights to compare:
+    the check took them for identical twins and refused them."""
+
+    class FrozenCriticsTD3(TD3):
+        def build_critic(self) -> keras.Model:
+            critic = super().build_critic()
+            critic.trainable = False
+            return critic
+
+    agent = FrozenCriticsTD3("Pendulum-v1", seed=0, learning_starts=20, batch_size=8)
+    before = [critic.get_weights() for critic in agent.critics]
+    agent.learn(40)
+    for critic, weights in zip(agent.critics, before, strict=True):
+        assert all(np.array_equal(a, b) for a, b in zip(critic.get_weights(), weights, strict=True))
+
+
 @pytest.mark.parametrize("cls", [ActorCritic, DQN, DDPG])
 def test_a_model_giving_a_dict_of_one_output_is_refused_by_name(cls: type) -> None:
     """keras.Model(inputs, {"q": tensor}) passed the one-output check, then failed inside the first update

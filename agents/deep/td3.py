@@ -60,7 +60,7 @@ class TD3(DDPG):
         """DDPG's checks, and twins that differ: twins that start alike get the same gradients and stay alike,
         so the smaller of their two values checks nothing (TD3 would silently be DDPG)."""
         super()._check_networks()
-        first, second = self.critic.trainable_variables, self.critic_2.trainable_variables
+        first, second = self.critic.weights, self.critic_2.weights  # frozen too: twins fixed apart differ
         shared = {id(v) for v in first} & {id(v) for v in second}  # an encoder both use, say
         own = [[v for v in twin if id(v) not in shared] for twin in (first, second)]
         if len(own[0]) == len(own[1]) and all(
