@@ -238,3 +238,16 @@ def test_assigning_another_model_to_a_network_attribute_is_refused_naming_the_fi
     with pytest.raises(AttributeError, match=r"TD3.critic_2 cannot be replaced"):
         td3.critic_2 = td3.critic
     assert td3.critics == [td3.critic, td3.critic_2] and td3.critic is not td3.critic_2
+
+
+def test_gsde_exploration_follows_a_fit_of_the_actor() -> None:
+    """gSDE's noise is drawn from the actor's last features, a numpy copy of their own: set_weights reached
+    it, but `agent.actor.fit` marked only the actor's copy stale, so exploration (and stochastic predict)
+    kept the features of the last update."""
+    agent = ActorCritic("Pendulum-v1", seed=0, use_sde=True, n_envs=2, n_steps=5)
+    assert agent._features.in_numpy
+    x = batch(agent.observation_space, 64)
+    agent.actor.compile(optimizer=keras.optimizers.SGD(0.5), loss="mse")
+    agent.actor.fit(x, np.full((64, 1), 5.0, np.float32), epochs=3, verbose=0)
+    features = agent._actor_with_features(x, training=False)[0].numpy()
+    np.testing.assert_allclose(agent._features(x), features, rtol=1e-5, atol=1e-6)

@@ -129,7 +129,7 @@ class ActorCritic(Agent):
         if c.use_sde:
             self._actor_with_features = networks.with_last_features(self.actor)
             features = keras.Model(self._actor_with_features.inputs[0], self._actor_with_features.outputs[0])
-            self._features = FastForward(features, self.observation_space)
+            self._features = FastForward(features, self.observation_space, trained_by=self.actor)
         self._log_std = None if self.log_std is None else self.log_std.numpy()
         self._losses = {"actor_loss": np.nan, "critic_loss": np.nan, "entropy": np.nan}
         r = self.rollout

@@ -41,7 +41,11 @@ _ACTIVATIONS: dict[Callable, Callable[[np.ndarray], np.ndarray]] = {
 class FastForward:
     """`model(x, training=False)` as numpy arrays, by the numpy chain when it provably matches, else Keras."""
 
-    def __init__(self, model: keras.Model, observation_space: gym.Space) -> None:
+    def __init__(
+        self, model: keras.Model, observation_space: gym.Space, trained_by: keras.Model | None = None
+    ) -> None:
+        """`trained_by`: a model of the same weights whose fit() also makes this copy stale (gSDE's features
+        model is the actor's layers: a Keras user fits the actor)."""
         self.model = model
         self.weights = list(model.weights)
         self.arrays: list[np.ndarray] = [np.asarray(w.numpy()) for w in self.weights]
@@ -55,7 +59,8 @@ class FastForward:
             for owner, method in ((w, "assign") for w in self.weights):
                 _watch(owner, method, self)
             for method in ("fit", "train_on_batch"):  # Keras' own training steps in graphs of its own
-                _watch(model, method, self)
+                for trainer in {id(m): m for m in (model, trained_by or model)}.values():
+                    _watch(trainer, method, self)
         if self.ops is None:  # traced once, on the first call: the signature leaves the batch size open
             spec = model.inputs[0]
             signature = [tf.TensorSpec((None, *spec.shape[1:]), spec.dtype)]
