@@ -65,20 +65,21 @@ def default_address() -> str | None:
 def check_address(address: str, timeout: float = 3.0) -> None:
     """Fail at once, not after Ray's own minute of retries, where no cluster answers."""
     host, sep, port = address.rpartition(":")
+    given = "RAY_ADDRESS" if address == default_address() else "--ray-address"
     if not sep or not host or not port.isdigit():
-        given = "RAY_ADDRESS" if address == default_address() else "--ray-address"
         raise ClusterError(f"{given} {address!r}: use HOST:PORT, the address `ray start --head` printed")
+    where = f"{address} ({given}, set in the environment)" if given == "RAY_ADDRESS" else address
     try:
         with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout) as conn:
             speaks_grpc = os.environ.get("RAY_USE_TLS", "0") not in ("0", "") or _answers_http2(conn)
     except OSError as e:
         raise ClusterError(
-            f"no Ray cluster answers at {address} ({e.strerror or e}): start one there with "
+            f"no Ray cluster answers at {where} ({e.strerror or e}): start one there with "
             f"`ray start --head --port={port}`, or pass the address it printed"
         ) from None
     if not speaks_grpc:  # ray.init would wait there without a time limit
         raise ClusterError(
-            f"{address} answers, but not as a Ray cluster's head (its GCS speaks gRPC): pass the address "
+            f"{where} answers, but not as a Ray cluster's head (its GCS speaks gRPC): pass the address "
             "`ray start --head` printed"
         )
 

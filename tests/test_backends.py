@@ -249,3 +249,19 @@ def test_an_address_that_answers_but_is_no_ray_head_is_refused_at_once() -> None
             check_address(f"127.0.0.1:{server.server_address[1]}")
     finally:
         server.shutdown()
+
+
+def test_an_unreachable_ray_address_from_the_environment_is_named_as_such(monkeypatch) -> None:
+    """A sweep without --ray-address goes to Ray's RAY_ADDRESS: an address left exported there (an old
+    cluster's) was refused as "no Ray cluster answers at HOST:PORT", naming nothing the user typed."""
+    from experiment.ray_backend import ClusterError, check_address
+
+    with socket.socket() as free:
+        free.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{free.getsockname()[1]}"  # bound, not listening: refused
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    with pytest.raises(ClusterError, match=rf"no Ray cluster answers at {address} \(RAY_ADDRESS, set in the"):
+        check_address(address)
+    monkeypatch.delenv("RAY_ADDRESS")
+    with pytest.raises(ClusterError, match=rf"no Ray cluster answers at {address} \("):
+        check_address(address)
