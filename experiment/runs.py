@@ -24,7 +24,7 @@ from agents.base import read_config
 from agents.evaluation import evaluate
 from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset, preset_timesteps
 from experiment import figures, folder_lock, maze_figures
-from experiment.exact import exact_check, exact_line, greedy_episode_return, stop_note
+from experiment.exact import exact_check, exact_line, stop_note
 from experiment.inputs import UsageError, check_env_id, make_env, positive_count
 from experiment.quiet import quiet_agent_class, quiet_tensorflow
 from experiment.training import Checks, Session, learn_with_checks
@@ -296,7 +296,7 @@ def train(
     figures.learning_curve(out / "metrics.csv", out / "learning_curve.png", title=title, threshold=threshold)
     if spec.env == "RobotMaze-v0":
         maze_figures.policy_map(agent, eval_env, out / "policy.png")
-    value = greedy_episode_return(agent, eval_env) if solved else None  # what confirmed a stop, with a model
+    value = checks.stop_value if solved else None  # what confirmed the stop, on an env with a model
     result = report(agent, run, out, returns, eval_env) | {"stopped_when_solved": solved, "stop_value": value}
     if verbose:
         print(f"{summary_line(result)}\nrun folder: {out}")

@@ -122,6 +122,8 @@ class Checks:
     best_mean_return: float | None = None
     """The best evaluation so far (kept in best/), carried over when a run resumes."""
     best_step: int | None = None
+    stop_value: float | None = None
+    """The greedy policy's exact expected return that confirmed the stop, on an env with a model."""
 
 
 def learn_with_checks(
@@ -183,6 +185,7 @@ def _evaluate(agent: Agent, session: Session, checks: Checks) -> bool:
         return False
     exact = greedy_episode_return(agent, checks.eval_env)
     if exact is not None:  # a known model (FrozenLake, the maze): the policy's true mean, not a sample
+        checks.stop_value = exact
         return exact >= checks.stop_at
     if checks.confirm_episodes:  # ten lucky episodes are not yet a solved task
         more = evaluate(agent, checks.eval_env, checks.confirm_episodes, seed=checks.confirm_seed)

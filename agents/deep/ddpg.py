@@ -251,7 +251,8 @@ class DDPG(OffPolicyAgent):
         return np.clip(action, self._low, self._high).astype(np.float32)
 
     def _env_action(self, action: np.ndarray) -> np.ndarray:
-        return self._in_space(action)
+        # _explore clipped it to the float32 bounds: a float32 Box's own (every preset's), so it goes as it is
+        return action if self.action_space.dtype == np.float32 else self._in_space(action)
 
     def _in_space(self, actions: np.ndarray) -> np.ndarray:
         """Actions as the env takes them: clipped to a float Box's own bounds in its own dtype. A float64

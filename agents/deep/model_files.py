@@ -69,16 +69,13 @@ class Retrace:
     def _key(self) -> tuple[int, ...]:
         return tuple(id(v) for model in self.models for v in model.trainable_variables)
 
-    def stale(self, learn: int | None) -> bool:
+    def stale(self, learn: int) -> bool:
         """True (once) when the set changed since the update was made for it, checked at the first update of
         each learn() (`learn`: its count); a weight made trainable that no optimiser was built on is refused
         by name, at every learn() until it is frozen again."""
         if learn == self.checked_in:
             return False
         key = self._key()
-        if key == self.key:
-            self.checked_in = learn
-            return False
         known = {id(v) for optimizer in self.optimizers for v in optimizer._trainable_variables}
         new = [v for model in self.models for v in model.trainable_variables if id(v) not in known]
         if new:
@@ -86,9 +83,8 @@ class Retrace:
                 f"weight {new[0].path!r} was made trainable after the agent was built, so no optimiser has "
                 "state for it: set trainable=False in build_* only on layers that stay frozen"
             )
-        self.checked_in = learn
-        self.key = key
-        return True
+        changed, self.key, self.checked_in = key != self.key, key, learn
+        return changed
 
 
 def save_model(model: keras.Model, path: Path) -> None:
@@ -284,14 +280,14 @@ def load_model(path: Path) -> keras.Model:
 
 
 def optimizer_arrays(
-    prefix: str, optimizer: keras.optimizers.Optimizer, pool: list[Any] | None = None
+    prefix: str, optimizer: keras.optimizers.Optimizer, pool: list[Any]
 ) -> dict[str, np.ndarray]:
     """An optimiser's state (iteration count, slots) as named arrays for an .npz file, and which of `pool`
     (the agent's weights) it was built on: a layer frozen since (trainable=False) keeps its slots."""
     arrays = {f"{prefix}/{i}": v.numpy() for i, v in enumerate(optimizer.variables)}
-    index = {id(v): i for i, v in reversed(list(enumerate(pool or [])))}  # a shared weight: its first place
+    index = {id(v): i for i, v in reversed(list(enumerate(pool)))}  # a shared weight: its first place
     built_on = [index.get(id(v)) for v in optimizer._trainable_variables]
-    if pool is not None and None not in built_on:
+    if None not in built_on:
         arrays[f"{prefix}/built_on"] = np.asarray(built_on, np.int64)
     return arrays
 
@@ -301,11 +297,11 @@ def set_optimizer_arrays(
     optimizer: keras.optimizers.Optimizer,
     variables: list[Any],
     arrays: dict[str, np.ndarray] | None,
-    pool: list[Any] | None = None,
+    pool: list[Any],
 ) -> None:
     """Build the optimiser for the variables it was saved built on (indices into `pool`; `variables` in a save
     without them, or with no `arrays`), then restore its state, checking every shape first."""
-    built_on = None if arrays is None or pool is None else arrays.get(f"{prefix}/built_on")
+    built_on = None if arrays is None else arrays.get(f"{prefix}/built_on")
     if built_on is not None:
         if (
             built_on.ndim != 1
