@@ -91,6 +91,16 @@ def refuse_sb3_forms(owner: str, values: dict[str, Any]) -> None:
             f"{owner}: gradient_steps=-1 is SB3's 'as many updates as env steps collected': here that is "
             "gradient_steps equal to train_freq"
         )
+    noise = values.get("action_noise")
+    sigma = getattr(noise, "_sigma", None)  # SB3's NormalActionNoise and OrnsteinUhlenbeckActionNoise
+    if sigma is not None and not isinstance(noise, str):
+        kind = "ornstein-uhlenbeck" if hasattr(noise, "_theta") else "normal"
+        sigmas = np.unique(np.asarray(sigma, np.float64))
+        std = f"noise_std={sigmas[0]:g}" if sigmas.size == 1 else "noise_std (one sigma for every dimension)"
+        raise TypeError(
+            f"{owner}: action_noise={noise!r} is an SB3 noise object: here action_noise names the kind and "
+            f"noise_std its sigma in the [-1, 1] action range, as SB3's: action_noise={kind!r}, {std}"
+        )
     if isinstance(freq, (tuple, list)):
         raise TypeError(
             f"{owner}: train_freq={freq!r} is SB3's (n, unit) form: here train_freq is n, in env steps, and "

@@ -200,3 +200,28 @@ def test_sb3s_forms_of_train_freq_and_gradient_steps_are_refused_saying_what_the
         with pytest.raises(TypeError, match=r"train_freq=.* is SB3's \(n, unit\) form: here train_freq is n"):
             cls(env, train_freq=form)
     assert cls(env, train_freq=4, gradient_steps=4).hyperparameters["gradient_steps"] == 4
+
+
+class _SB3Noise:
+    """The attributes SB3 2.x's NormalActionNoise (and, with `_theta`, its OrnsteinUhlenbeckActionNoise)
+    keep: SB3 is bench's extra, not the test suite's, so its objects are stood in for by their layout."""
+
+    def __init__(self, sigma: np.ndarray, theta: float | None = None) -> None:
+        self._mu, self._sigma = np.zeros_like(sigma), sigma
+        if theta is not None:
+            self._theta = theta
+
+    def __repr__(self) -> str:
+        return f"NormalActionNoise(mu={self._mu}, sigma={self._sigma})"
+
+
+@pytest.mark.parametrize("cls", [DDPG, TD3])
+def test_an_sb3_action_noise_object_is_refused_naming_our_kind_and_noise_std(cls) -> None:
+    """SB3's action_noise=NormalActionNoise(mean, sigma) was refused as 'not one of normal,
+    ornstein-uhlenbeck', which said nothing of where its sigma goes. Now the refusal gives the two
+    settings that mean the same."""
+    with pytest.raises(TypeError, match=r"SB3 noise object: .*action_noise='normal', noise_std=0\.2$"):
+        cls("Pendulum-v1", action_noise=_SB3Noise(np.array([0.2])))
+    with pytest.raises(TypeError, match=r"action_noise='ornstein-uhlenbeck', noise_std \(one sigma"):
+        cls("Pendulum-v1", action_noise=_SB3Noise(np.array([0.2, 0.3]), theta=0.15))
+    assert cls("Pendulum-v1", action_noise="normal", noise_std=0.2).hyperparameters["noise_std"] == 0.2
