@@ -119,3 +119,22 @@ def test_a_deterministic_env_never_sees_the_hopeful_table_before_replay() -> Non
     np.testing.assert_array_equal(hopeful.q_table, plain.q_table)
     slippery = QLearning(gym.make(MAZE, slip=0.1), seed=6, initial_value=100.0, **wait).learn(3000)
     assert slippery._replaying and (slippery.explore_table != slippery.q_table).any()
+
+
+def test_a_greedy_sarsas_replayed_target_takes_the_hopeful_behaviours_next_action() -> None:
+    """At epsilon 0 SARSA skipped the draw of a replayed target's next action and took max Q(s', .), the
+    greedy action of the plain table; with model_optimism the behaviour is greedy on the hopeful table, so
+    the target was Q-learning's where it must be Q(s', a') of the action the behaviour takes (as at any
+    epsilon above 0, and as the env step's own target)."""
+    env = gym.make(MAZE, slip=0.1)
+    greedy = {"epsilon_start": 0.0, "epsilon_end": 0.0}
+    agent = Sarsa(env, seed=3, initial_value=100.0, **greedy, **HOPEFUL).learn(4000)
+    assert agent._replaying
+    top = agent.explore_table.max(axis=1, keepdims=True)
+    unique = (agent.explore_table == top).sum(axis=1) == 1
+    apart = np.flatnonzero(unique & (agent.explore_table.argmax(1) != agent.q_table.argmax(1)))
+    assert len(apart) > 0
+    for s in apart[:5].tolist():
+        taken = agent._behaviour(s)
+        assert taken == int(agent.explore_table[s].argmax())
+        assert agent._bootstrap(s) == agent.q_table[s, taken] < agent.q_table[s].max()

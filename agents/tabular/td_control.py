@@ -315,8 +315,11 @@ class Sarsa(TDControl):
         """Q(s', a'); a replayed update (a2 None) draws a' from today's policy: a stored transition is a
         sample of the env whichever policy took it, but its next action was the old policy's."""
         if a2 is None:
-            if self.epsilon == 0.0:  # a greedy draw is worth the max, whichever tie it picks: skip the draw
-                return max(self.q_table[s2].tolist())  # (report maps 1000-1002, slip 0.1: 30 CPU s, 53 with)
+            # A greedy draw on this table is worth its max, whichever tie it picks: skip the draw (report maps
+            # 1000-1002, slip 0.1: 30 CPU s, 53 with). Not when the behaviour is greedy on the hopeful table.
+            hopeful = self.config.model_optimism and self._replaying
+            if self.epsilon == 0.0 and not hopeful:
+                return max(self.q_table[s2].tolist())
             a2 = self._behaviour(s2)
         return float(self.q_table[s2][a2])
 
