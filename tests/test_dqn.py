@@ -273,3 +273,16 @@ def test_a_soft_target_moves_every_interval_trained_or_not():
             np.testing.assert_array_equal(now.numpy(), o)  # step 21 does not train
         for o, t, moved in zip(online, target, agent.target_q_network.weights, strict=True):
             np.testing.assert_allclose(moved.numpy(), 0.25 * o + 0.75 * t, rtol=1e-6, atol=1e-7)
+
+
+def test_weights_a_user_sets_between_learns_reach_the_target_at_the_next_interval():
+    """A copy of an unchanged network is skipped, but set_weights (or load_weights, fit) between learn()
+    calls changes it outside training: the target kept the network's first weights until an update and the
+    interval after it (the default DQN: 250 blocks, steps 1004-2000, towards the random network), where SB3
+    copies at every interval. Now the first interval of each learn() copies."""
+    pretrained = DQN("CartPole-v1", seed=1, hidden=(8,)).q_network.get_weights()
+    agent = DQN("CartPole-v1", seed=0, hidden=(8,), learning_starts=30, target_update_interval=10)
+    agent.q_network.set_weights(pretrained)
+    agent.learn(10)  # step 10: no update yet, the interval's copy
+    for target, new in zip(agent.target_q_network.get_weights(), pretrained, strict=True):
+        np.testing.assert_array_equal(target, new)

@@ -125,6 +125,8 @@ class DQN(OffPolicyAgent):
     q_network = model_files.Network()
     _target_stale = False
     """True when the online network has changed since the target last moved towards it."""
+    _target_synced_in = -1
+    """The learn() call of the target's last move: a user's set_weights or fit between calls is unseen."""
 
     @classmethod
     def check_spaces(cls, observation_space: gym.Space, action_space: gym.Space) -> None:
@@ -212,10 +214,11 @@ class DQN(OffPolicyAgent):
     def _after_step(self) -> None:
         # A copy (tau 1) of a network that has not trained since the last one changes nothing, so it is
         # skipped; a soft update still moves the target towards it, as SB3's every target_update_interval.
-        moves = self._target_stale or self.config.tau != 1.0
+        # The first interval of each learn() copies: the user may have set the weights between calls.
+        moves = self._target_stale or self.config.tau != 1.0 or self._target_synced_in != self._learn_calls
         if moves and self.num_timesteps % self.config.target_update_interval == 0:
             self._sync_target()
-            self._target_stale = False
+            self._target_stale, self._target_synced_in = False, self._learn_calls
 
     def _explore(self, obs: np.ndarray) -> int:
         if self.rng.random() < self.epsilon:
