@@ -288,7 +288,7 @@ def train(
             run.update(best_step=checks.best_step)
             write_run(out, run)
 
-        solved = learn_with_checks(agent, timesteps, session, checks, on_checkpoint=keep_run)
+        solved = learn_with_checks(agent, timesteps, session, checks, on_save=keep_run)
         agent.save(out / "model")
         keep_run()
     returns = evaluate(agent, eval_env, spec.episodes, seed=FINAL_SEED)

@@ -131,11 +131,12 @@ def learn_with_checks(
     timesteps: int,
     session: Session,
     checks: Checks,
-    on_checkpoint: Callable[[], None] | None = None,
+    on_save: Callable[[], None] | None = None,
 ) -> bool:
     """`agent.learn` in chunks that end at each evaluation and checkpoint point; True if stopped as solved.
 
-    A new best evaluation saves best/, a checkpoint saves checkpoint/ and then calls `on_checkpoint`.
+    A new best evaluation saves best/, a checkpoint saves checkpoint/; each then calls `on_save`, so the
+    record of the best (run.json's) never lags behind best/ when a run dies before its next checkpoint.
     Ctrl-C saves a checkpoint before the KeyboardInterrupt goes on.
     """
     end = agent.num_timesteps + timesteps
@@ -147,11 +148,13 @@ def learn_with_checks(
             next_checkpoint = _next(agent.num_timesteps, checks.checkpoint_every)
             agent.learn(int(min(end, next_eval, next_checkpoint)) - agent.num_timesteps, callback=session)
             session.refresh(agent)
+            best = (checks.best_mean_return, checks.best_step)
             solved = agent.num_timesteps >= next_eval and _evaluate(agent, session, checks)
-            if agent.num_timesteps >= next_checkpoint or solved:
+            checkpoint = agent.num_timesteps >= next_checkpoint or solved
+            if checkpoint:
                 agent.save(folder / "checkpoint")
-                if on_checkpoint is not None:
-                    on_checkpoint()
+            if on_save is not None and (checkpoint or (checks.best_mean_return, checks.best_step) != best):
+                on_save()
             if solved:
                 return True
     except KeyboardInterrupt:
@@ -161,8 +164,8 @@ def learn_with_checks(
         kept = session.episodes_logged
         del agent.episode_returns[kept:], agent.episode_lengths[kept:]
         agent.save(folder / "checkpoint")
-        if on_checkpoint is not None:
-            on_checkpoint()
+        if on_save is not None:
+            on_save()
         left = end - agent.num_timesteps  # the rest of this command's steps (none in its last evaluation)
         then = f"go on with: python train.py --resume {shlex.quote(str(folder))} --timesteps {left}"
         print(
