@@ -315,7 +315,7 @@ class Agent:
             raise ValueError(f"{error} (trained {bare}: pass env=)" if bare else str(error)) from None
         if bare:
             warnings.warn(f"the save at {folder} was trained {bare}: pass env= to use the same", stacklevel=2)
-        episodes = saving.load_npz(folder / "episodes.npz", ("returns", "lengths"))
+        returns, lengths = saving.load_episodes(folder / "episodes.npz")
         with users_global_streams():  # keras.saving.load_model draws from Python's `random`
             state = cls._read_state(folder)
         hyperparameters = cfg.from_save(
@@ -323,8 +323,7 @@ class Agent:
         )
         agent = cls(env, seed=config.get("seed"), **hyperparameters)
         agent.num_timesteps = int(config["num_timesteps"])
-        agent.episode_returns = [float(x) for x in episodes["returns"]]
-        agent.episode_lengths = [int(x) for x in episodes["lengths"]]
+        agent.episode_returns, agent.episode_lengths = returns, lengths
         saving.set_rng_state(agent.rng, config["rng"])
         saving.set_rng_state(agent.predict_rng, config["predict_rng"])
         with users_global_streams():

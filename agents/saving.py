@@ -282,6 +282,23 @@ def load_npz(path: Path, required: tuple[str, ...] = ()) -> dict[str, np.ndarray
     return arrays
 
 
+def load_episodes(path: Path) -> tuple[list[float], list[int]]:
+    """episodes.npz as `episode_returns` and `episode_lengths`: one number per finished episode each, or
+    ValueError naming the file (a torn history would load as one, or fail in numpy's words)."""
+    arrays = load_npz(path, ("returns", "lengths"))
+    returns, lengths = arrays["returns"], arrays["lengths"]
+    for name, array in (("returns", returns), ("lengths", lengths)):
+        if array.ndim != 1:
+            raise ValueError(f"{path}: {name} is not one-dimensional (shape {array.shape})")
+    if returns.dtype.kind not in "iuf":
+        raise ValueError(f"{path}: returns is not numbers ({returns.dtype})")
+    if lengths.dtype.kind not in "iu" or (lengths < 0).any():
+        raise ValueError(f"{path}: lengths is not whole numbers of 0 or more ({lengths.dtype})")
+    if len(returns) != len(lengths):
+        raise ValueError(f"{path}: holds {len(returns)} returns and {len(lengths)} lengths, not one of each")
+    return [float(x) for x in returns], [int(x) for x in lengths]
+
+
 # ---- random-number streams ----------------------------------------------------------------------------
 
 

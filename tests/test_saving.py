@@ -156,6 +156,26 @@ def test_wrong_table_shape(save) -> None:
         load_agent(save)
 
 
+@pytest.mark.parametrize(
+    ("edit", "says"),
+    [
+        ({"returns": lambda r: r[:, None]}, "returns is not one-dimensional"),
+        ({"returns": lambda r: r.astype(str)}, "returns is not numbers"),
+        ({"lengths": lambda n: n[:-1]}, "holds 3 returns and 2 lengths"),
+        ({"lengths": lambda n: n + 0.5}, "lengths is not whole numbers"),
+        ({"lengths": lambda n: -n}, "lengths is not whole numbers of 0 or more"),
+    ],
+)
+def test_damaged_episodes_are_refused_naming_the_file(save, edit: dict, says: str) -> None:
+    """An episodes.npz whose arrays do not make a history (edited, or from a buggy tool) was loaded as one
+    (returns and lengths of different counts), or refused by numpy's words, naming no file."""
+    with np.load(save / "episodes.npz") as saved:
+        arrays = {k: saved[k][:3] for k in saved.files}  # three episodes
+    np.savez(save / "episodes.npz", **{k: edit.get(k, lambda a: a)(a) for k, a in arrays.items()})
+    with pytest.raises(ValueError, match=re.escape(f"{save / 'episodes.npz'}: {says}")):
+        load_agent(save)
+
+
 def test_spaces_round_trip_with_infinite_bounds() -> None:
     import gymnasium as gym
 
