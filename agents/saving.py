@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from agents import space_json
+from agents import leftovers, space_json
 
 SAVE_FORMAT = 2
 """Bumped whenever a save's layout changes in a way older code cannot read."""
@@ -68,7 +68,8 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
     At every instant `path` holds either the previous complete save or the new one: the new folder is
     written and fsynced first, then exchanged with the old one by `renameat2(RENAME_EXCHANGE)`. Where the
     system lacks that call, the old folder is first renamed to a `.old` sibling that `resolve_save` falls
-    back to, so a kill between the two renames still leaves a loadable save.
+    back to, so a kill between the two renames still leaves a loadable save. A killed save's temporary
+    folder is removed by the next save to `path` (agents/leftovers.py).
     """
     path = Path(path)
     if path.is_symlink():  # save into the folder it names; exchanging the link itself would strand it
@@ -80,7 +81,8 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
         raise ValueError(f"cannot save to {path}: {what} a directory")
     check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
+    leftovers.remove_abandoned(path)  # the copies of earlier saves here that were killed mid-way
+    tmp = leftovers.temp_folder(path)
     tmp.mkdir()
     try:
         yield tmp

@@ -231,6 +231,47 @@ def test_sigkill_at_random_moments_never_leaves_a_broken_save(tmp_path) -> None:
     assert len(set(steps)) > 1, "the kills all landed at the same point: the test saw nothing"
 
 
+BIG_SAVE_LOOP = textwrap.dedent(
+    """
+    import sys
+    import gymnasium as gym
+    from agents import QLearning
+
+    class Wide(gym.Env):  # 300,000 states: a 10 MB Q-table, a save long enough to be killed in
+        observation_space, action_space = gym.spaces.Discrete(300_000), gym.spaces.Discrete(4)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return 0, {}
+
+        def step(self, action):
+            return 1, 0.0, True, False, {}
+
+    agent = QLearning(Wide(), seed=0).learn(10)
+    while True:
+        agent.save(sys.argv[1])
+    """
+)
+
+
+@pytest.mark.slow
+def test_a_save_killed_mid_way_leaves_no_copy_behind_once_the_next_save_is_made(tmp_path: Path) -> None:
+    """Each killed save left its temporary folder (a near-whole copy of the save) beside the target for
+    good: a job killed again and again filled the disk with hidden copies of its checkpoint."""
+    path = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-c", BIG_SAVE_LOOP, str(path)])
+    deadline = time.monotonic() + 60
+    while not ((path / "config.json").is_file() and len(os.listdir(tmp_path)) > 1):  # the second save
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.001)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert len(os.listdir(tmp_path)) > 1, "the kill missed the save: the test saw nothing"
+    assert json.loads((path / "config.json").read_text())["num_timesteps"] == 10  # the previous save
+    QLearning(MAZE, seed=0).learn(50).save(path)
+    assert os.listdir(tmp_path) == ["s"] and QLearning.load(path).num_timesteps == 50
+
+
 def test_a_save_never_replaces_a_folder_that_is_not_a_save(tmp_path: Path) -> None:
     """The swap replaces the whole folder, so a user's files or a run folder's metrics would be deleted."""
     agent = QLearning("RobotMaze-v0", seed=0)
