@@ -46,8 +46,9 @@ def check_space(owner: str, what: str, space: gym.Space, *kinds: type[gym.Space]
     A Box must have a feature axis for a layer to take (not shape ()) and no axis of size 0 (a layer of no
     units: oneDNN aborts the process on it, with no Python error)."""
     empty = isinstance(space, gym.spaces.Box) and (space.shape == () or 0 in space.shape)
-    if not isinstance(space, kinds) or empty:
-        names = "Box (shape (n,) or more, n >= 1)" if empty else " or ".join(kind.__name__ for kind in kinds)
+    if not isinstance(space, kinds) or empty:  # an empty Box where no Box is taken: the kinds it needs
+        box_taken = empty and gym.spaces.Box in kinds
+        names = "Box (shape (n,) or more, n >= 1)" if box_taken else " or ".join(k.__name__ for k in kinds)
         raise ValueError(f"{owner} needs a {names} {what} space, got {space}")
 
 

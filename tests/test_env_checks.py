@@ -55,6 +55,20 @@ def test_a_box_with_an_axis_of_size_0_is_refused_at_construction(cls: type) -> N
             cls(Odd(box, lambda t: np.zeros(2, np.float32), action_space=empty))
 
 
+@pytest.mark.parametrize(
+    ("cls", "what"), [(QLearning, "observation"), (QLearning, "action"), (DQN, "action")]
+)
+def test_a_box_of_shape_nothing_where_no_box_is_taken_is_refused_naming_the_space_needed(
+    cls: type, what: str
+) -> None:
+    # The refusal said "needs a Box (shape (n,) or more, n >= 1) ... space": a Box, to an agent taking none.
+    scalar = gym.spaces.Box(-1.0, 1.0, (), np.float32)
+    good = gym.spaces.Discrete(3) if cls is QLearning else gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    spaces = {"observation_space": good, "action_space": gym.spaces.Discrete(2), f"{what}_space": scalar}
+    with pytest.raises(ValueError, match=rf"^{cls.__name__} needs a Discrete {what} space, got Box"):
+        cls(Odd(spaces["observation_space"], lambda t: 0, action_space=spaces["action_space"]))
+
+
 @pytest.mark.parametrize("cls", [QLearning, DQN])
 def test_an_observation_outside_a_discrete_space_is_refused_naming_it(cls: type) -> None:
     agent = cls(Odd(gym.spaces.Discrete(3), lambda t: -1 if t == 2 else t % 3), seed=0)
