@@ -119,3 +119,27 @@ def test_actions_stay_inside_a_float64_space_whose_bounds_float32_rounds_outward
     assert env.outside == 0
     actions = agent.predict(np.random.default_rng(0).uniform(-1, 1, (64, 2)))
     assert actions.dtype == np.float64 and all(env.action_space.contains(a) for a in actions)
+
+
+class StrictInteger(StrictFloat64):
+    """An integer Box of actions (units to order, say) in one state, its reward best at [1, 3]."""
+
+    action_space = gym.spaces.Box(0, 4, (2,), np.int64)
+
+    def step(self, action):
+        _, _, terminated, truncated, info = super().step(action)
+        return np.zeros(2), -float(np.abs(action - np.array([1, 3])).sum()), terminated, truncated, info
+
+
+@pytest.mark.parametrize("cls", [DDPG, TD3])
+def test_an_integer_box_gets_whole_actions_of_its_own_dtype_the_nearest_to_the_actors(cls):
+    """The env of an integer Box got float32 actions (3.16, 7.22), none of them in its space."""
+    env = StrictInteger()
+    agent = cls(env, **{**KWARGS, "seed": 0})
+    agent.learn(1000)
+    assert env.outside == 0
+    obs = np.random.default_rng(0).uniform(-1, 1, (64, 2))
+    actions = agent.predict(obs)
+    assert actions.dtype == np.int64 and all(env.action_space.contains(a) for a in actions)
+    np.testing.assert_array_equal(actions, np.clip(np.rint(agent.acting_output(obs)), 0, 4))
+    assert agent.predict(np.zeros(2)).tolist() == [1, 3]  # what it learned
