@@ -21,6 +21,8 @@ TOLERANCE = 1e-6
 MAX_STATES = 20_000
 """Larger tables are not checked, to keep a run's report quick: on a 12,288-state maze the check takes 1.0 s,
 on the random family's largest (800 states) 0.23 s (2026-12-24)."""
+START_RESETS = 8
+"""Seeded resets that must all give one state for an env without `initial_state_distrib` to be checked."""
 CHUNK = 1024
 """States asked of `predict` at a time: a deep agent one-hot encodes each, a (chunk, states) array."""
 
@@ -42,10 +44,22 @@ def _model(agent: Any, env: gym.Env, gamma: float) -> tuple[np.ndarray, np.ndarr
     chunks = [agent.predict(states[i : i + CHUNK], deterministic=True) for i in range(0, n_states, CHUNK)]
     greedy = np.concatenate([np.asarray(c).reshape(-1) for c in chunks]) - int(act_space.start)
     start = getattr(base, "initial_state_distrib", None)
-    if start is None:  # no start distribution: the first state, as toy-text envs number their start
+    if start is None:  # a user's env: the state its resets give, where they all give one
+        first = _fixed_start(env, int(obs_space.start), n_states)
+        if first is None:
+            return None
         start = np.zeros(n_states)
-        start[0] = 1.0
+        start[first] = 1.0
     return greedy, np.asarray(start, np.float64)
+
+
+def _fixed_start(env: gym.Env, first_index: int, n_states: int) -> int | None:
+    """The state (as P's index) that every one of a few seeded resets of `env` gives, or None where they
+    differ: a start distribution the env does not publish cannot be known. (State 0 was taken for it, and a
+    user's env starting elsewhere was checked, and its runs stopped, on another state's values.)"""
+    starts = {int(np.asarray(env.reset(seed=seed)[0])) - first_index for seed in range(START_RESETS)}
+    start = starts.pop() if len(starts) == 1 else None
+    return start if start is not None and 0 <= start < n_states else None
 
 
 def _gamma(agent: Any) -> float:

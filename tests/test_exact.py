@@ -56,3 +56,45 @@ def test_states_asked_in_chunks_give_the_policy_asked_at_once() -> None:
     greedy = agent.predict(np.arange(env.observation_space.n), deterministic=True)
     value = envs.policy_evaluation(env, greedy, gamma=0.99)[env.unwrapped.start_state]
     assert exact_check(agent, env)["greedy_value"] == pytest.approx(value, abs=1e-9)
+
+
+class Corridor(gym.Env):
+    """A user's env in FrozenLake's convention, `P` and no `initial_state_distrib`: cells 0-4, a reset puts
+    the walker on cell 2 (or, with `random_start`, on 1 or 3); cell 0 ends it at -1, cell 4 at +1."""
+
+    observation_space = gym.spaces.Discrete(5)
+    action_space = gym.spaces.Discrete(2)  # 0 left, 1 right
+
+    def __init__(self, random_start: bool = False) -> None:
+        self.random_start = random_start
+        ends = {0: -1.0, 4: 1.0}
+        self.P = {
+            s: {
+                a: [(1.0, s, 0.0, True)]
+                if s in ends
+                else [(1.0, s + 2 * a - 1, ends.get(s + 2 * a - 1, 0.0), s + 2 * a - 1 in ends)]
+                for a in (0, 1)
+            }
+            for s in range(5)
+        }
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.s = int(self.np_random.choice([1, 3])) if self.random_start else 2
+        return self.s, {}
+
+    def step(self, action):
+        _, self.s, reward, terminated = self.P[self.s][int(action)][0]
+        return self.s, reward, terminated, False, {}
+
+
+def test_a_users_env_without_a_start_distribution_is_checked_from_the_state_its_resets_give() -> None:
+    # The check took state 0 for the start: here a cell that ends the episode, "worth 0.00 from the start".
+    env = Corridor()
+    agent = QLearning(env, seed=0)
+    agent.q_table[:] = [0.0, 1.0]  # greedy: right, two steps to +1
+    check = exact_check(agent, env)
+    assert check["optimal_value"] == pytest.approx(0.99) and check["optimal"]
+    agent.q_table[1:3] = [1.0, 0.0]  # left from the start: -1 two steps on
+    assert exact_check(agent, env)["greedy_value"] == pytest.approx(-0.99)
+    assert exact_check(agent, Corridor(random_start=True)) is None  # a start of its own choosing: unknown
