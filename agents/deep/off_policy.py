@@ -130,11 +130,13 @@ class OffPolicyAgent(Agent):
 
     # ---- training -------------------------------------------------------------------------------------
     def _checked(self, obs: Any, step: int) -> np.ndarray:
-        """The observation as an array; a non-finite one is refused, naming the env step that gave it."""
+        """The observation as an array of its own; a non-finite one is refused, naming the env step that gave
+        it. Always a copy: an env that returns its state array and updates it in place would move the kept
+        s on with its next step (every stored s was its s')."""
         arr = np.asarray(obs)
         if arr.dtype.kind not in "ui" and self.replay_buffer.obs.dtype.kind in "ui":
             self.replay_buffer.keep_obs_as(self._obs_dtype)  # an integer Box's env gave floats: kept whole
-        arr = arr.astype(self._obs_dtype, copy=False)
+        arr = arr.astype(self._obs_dtype)
         if not np.isfinite(arr).all():
             raise FloatingPointError(f"the env returned a non-finite observation at step {step}")
         return arr
