@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents import DDPG, DQN, TD3
+from agents import DDPG, DQN, TD3, ActorCritic
 
 
 class InPlace(gym.Env):
@@ -43,3 +43,15 @@ def test_the_replay_holds_each_transitions_own_two_observations(cls: type) -> No
     buffer = agent.replay_buffer
     np.testing.assert_array_equal(buffer.obs[:8, 0], STEPS)
     np.testing.assert_array_equal(buffer.next_obs[:8, 0], STEPS + 1)  # the truncated step's s' is 5
+
+
+def test_actor_critic_bootstraps_a_truncation_from_the_final_observation_not_the_next_reset() -> None:
+    # The vector env keeps the step's array as the final observation and then resets the env, which set that
+    # same array to 0: every truncated episode bootstrapped from V(reset state) instead of V(5).
+    agent = ActorCritic(InPlace(), seed=0, n_envs=2, n_steps=20, hidden=[8])
+    agent.learn(16)  # eight rows of the rollout, no update yet
+    rollout = agent.rollout
+    for env in range(2):
+        np.testing.assert_array_equal(rollout.obs[:8, env, 0], STEPS)
+        np.testing.assert_array_equal(rollout.next_obs[:8, env, 0], STEPS + 1)
+    assert rollout.done[:8, 0].tolist() == [0, 0, 0, 0, 1, 0, 0, 0] and not rollout.terminated.any()

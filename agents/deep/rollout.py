@@ -4,7 +4,8 @@ gymnasium 1.x vector envs reset a finished env on their own, by default on the N
 ignores its action). We make every vector env with the same-step autoreset instead: the step that ends an
 episode returns the first observation of the next one, and the true final observation in
 info["final_obs"]. Each stored transition therefore carries the observation the env really reached as its
-s', so no transition crosses an episode boundary and a truncated episode bootstraps from its true end.
+s', so no transition crosses an episode boundary and a truncated episode bootstraps from its true end
+(copied before that reset, for envs that update one observation array in place).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -54,8 +56,20 @@ def make_vector_env(env: gym.Env, n_envs: int) -> gym.vector.VectorEnv:
     )
 
 
+class FinalObsCopy(gym.Wrapper):
+    """The observation of a step that ends an episode, copied: the vector env keeps it as info["final_obs"]
+    and then resets the env, and an env that returns its state array, updated in place, would set that
+    same array to the first observation of the next episode (a truncation then bootstrapped from it)."""
+
+    def step(self, action: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if terminated or truncated:
+            obs = copy.deepcopy(obs)
+        return obs, reward, terminated, truncated, info
+
+
 def _copied(env: gym.Env, n_envs: int, window: bool) -> gym.vector.VectorEnv:
-    copies = [copy.deepcopy(env) for _ in range(n_envs)]
+    copies = [FinalObsCopy(copy.deepcopy(env)) for _ in range(n_envs)]
     return gym.vector.SyncVectorEnv([lambda e=e: e for e in copies], autoreset_mode=AutoresetMode.SAME_STEP)
 
 
@@ -67,7 +81,8 @@ def _remade(env: gym.Env, n_envs: int, window: bool) -> gym.vector.VectorEnv:
         raise ValueError("a wrapper does not record its arguments (gymnasium.utils.RecordConstructorArgs)")
     kwargs = {k: v for k, v in spec.kwargs.items() if not (window and k == "render_mode")}
     mode = {"autoreset_mode": AutoresetMode.SAME_STEP}
-    return gym.make_vec(dataclasses.replace(spec, kwargs=kwargs), n_envs, "sync", vector_kwargs=mode)
+    spec = dataclasses.replace(spec, kwargs=kwargs)
+    return gym.make_vec(spec, n_envs, "sync", vector_kwargs=mode, wrappers=[FinalObsCopy])
 
 
 class VectorRunner:
