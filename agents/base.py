@@ -10,10 +10,8 @@ from __future__ import annotations
 import inspect
 import math
 import os
-import random
 import warnings
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, ClassVar
@@ -24,6 +22,7 @@ import numpy as np
 from agents import config as cfg
 from agents import env_args, env_checks, saving, space_json
 from agents.env_checks import check_count
+from agents.global_streams import users_global_streams
 
 try:
     __version__ = version("keras-actor-critic")
@@ -54,18 +53,6 @@ def _elapsed(env: gym.Env) -> int | None:
     """Steps since the env's reset by its time limit (None without one): `learn` compares it across calls to
     see if the user moved the env on between them (best effort: a reset and as many steps go unseen)."""
     return env.get_wrapper_attr("_elapsed_steps") if env.has_wrapper_attr("_elapsed_steps") else None
-
-
-@contextmanager
-def users_global_streams() -> Iterator[None]:
-    """Python's `random` and numpy's global stream as they were before the block: Keras' seeding resets both
-    and its model loading draws from `random`, which threw off a user's random search seeded once."""
-    outside = random.getstate(), np.random.get_state()
-    try:
-        yield
-    finally:
-        random.setstate(outside[0])
-        np.random.set_state(outside[1])
 
 
 class Agent:
