@@ -7,7 +7,7 @@ import keras
 import numpy as np
 import tensorflow as tf
 
-from agents import DQN, load_agent
+from agents import DQN, ActorCritic, load_agent
 
 
 def test_building_and_loading_a_deep_agent_leaves_tensorflow_and_keras_streams_alone(tmp_path) -> None:
@@ -47,3 +47,18 @@ def test_restoring_the_users_streams_leaves_the_agents_own_results_as_they_were(
     second = trained()
     assert first[1] == second[1]
     assert all(np.array_equal(a, b) for a, b in zip(first[0], second[0], strict=True))
+
+
+def test_a_global_mixed_precision_policy_keeps_discrete_observations_apart() -> None:
+    """A notebook that set `keras.mixed_precision.set_global_policy("mixed_bfloat16")` for its own models:
+    the observation's one-hot layers took the global policy, and a bfloat16 index is exact only to 256, so
+    Taxi-v4's state 257 was encoded as 256 (and 499 as 498), in acting and in every update."""
+    keras.mixed_precision.set_global_policy("mixed_bfloat16")
+    try:
+        states = np.array([256, 257, 498, 499])
+        for agent in (DQN("Taxi-v4", seed=0), ActorCritic("Taxi-v4", seed=0)):
+            model = agent.q_network if isinstance(agent, DQN) else agent.critic
+            for out in (model.predict(states, verbose=0), np.asarray(model(states))):
+                assert not np.array_equal(out[0], out[1]) and not np.array_equal(out[2], out[3])
+    finally:
+        keras.mixed_precision.set_global_policy("float32")

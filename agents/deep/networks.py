@@ -22,51 +22,13 @@ import tensorflow as tf
 from agents import env_checks
 from agents.config import MAX_SEED as MAX_SEED  # seed_everything's limit
 from agents.deep import model_files
+from agents.deep.inputs import observation_dtype, observation_input, scaled_to_bounds  # noqa: F401 (their home)
 
 
 def seed_everything(seed: int | None) -> None:
     """Seed Keras' initialisers and TensorFlow's generators (Python's and numpy's, reset too, come back)."""
     # None: fresh entropy (Keras would draw from Python's `random`, put back after each build: same weights)
     keras.utils.set_random_seed(int(np.random.SeedSequence().generate_state(1)[0]) if seed is None else seed)
-
-
-def observation_input(space: gym.Space, name: str = "obs") -> tuple[keras.KerasTensor, keras.KerasTensor]:
-    """The model's input for raw observations and the float features a network starts from.
-
-    A Discrete observation enters as its integer index and is one-hot encoded by a built-in layer, so a
-    saved model maps raw observations to outputs with nothing of this project around it.
-    """
-    if isinstance(space, gym.spaces.Discrete):
-        inputs = keras.Input(shape=(), dtype="int64", name=name)
-        shifted = (
-            inputs if space.start == 0 else keras.layers.Rescaling(1.0, offset=-float(space.start))(inputs)
-        )
-        features = keras.layers.CategoryEncoding(int(space.n), output_mode="one_hot", name="one_hot")(shifted)
-        return inputs, features
-    if isinstance(space, gym.spaces.Box):
-        inputs = keras.Input(shape=space.shape, dtype="float32", name=name)
-        features = keras.layers.Flatten()(inputs) if len(space.shape) > 1 else inputs
-        return inputs, features
-    raise ValueError(f"unsupported observation space {space}: use Box or Discrete")
-
-
-def scaled_to_bounds(x: keras.KerasTensor, space: gym.Space, name: str, owner: str) -> keras.KerasTensor:
-    """x (flat features of `space`) mapped from the Box's bounds to [-1, 1], feature by feature, by a fixed
-    Rescaling: DDPG's and TD3's critics take their actions so, DQN its observations with `scale_observations`.
-
-    Why: inputs of very different ranges start on one scale (MountainCar: position 1.8 wide, velocity 0.14,
-    so an unscaled network barely sees the velocity at first), and the saved model still takes raw inputs (a
-    built-in layer: it loads in safe mode, and FastForward replays it in numpy). In float32, as DDPG's
-    `_half_range` and `_middle`.
-    """
-    box = isinstance(space, gym.spaces.Box)
-    finite = box and np.isfinite(space.low).all() and np.isfinite(space.high).all()
-    if not finite or (space.high <= space.low).any():
-        raise ValueError(f"{owner} needs a Box with finite bounds, high > low, got {space}")
-    low, high = np.asarray(space.low, np.float32).reshape(-1), np.asarray(space.high, np.float32).reshape(-1)
-    half_range, middle = (high - low) / 2, (high + low) / 2
-    scale, offset = (1.0 / half_range).tolist(), (-middle / half_range).tolist()
-    return keras.layers.Rescaling(scale, offset=offset, name=name)(x)
 
 
 BFLOAT16_CPU_FLAGS = frozenset({"avx512_bf16", "amx_bf16"})
@@ -87,10 +49,6 @@ def resolve_dtype_policy(policy: str, cpuinfo: Path = Path("/proc/cpuinfo")) -> 
         return "float32"
     flags = next((line.partition(":")[2].split() for line in lines if line.startswith("flags")), [])
     return "mixed_bfloat16" if BFLOAT16_CPU_FLAGS.intersection(flags) else "float32"
-
-
-def observation_dtype(space: gym.Space) -> np.dtype:
-    return np.dtype(np.int64) if isinstance(space, gym.spaces.Discrete) else np.dtype(np.float32)
 
 
 def dense(
