@@ -3,11 +3,12 @@ user's own code and for the agents built after it."""
 
 from __future__ import annotations
 
+import gymnasium as gym
 import keras
 import numpy as np
 import tensorflow as tf
 
-from agents import DQN, ActorCritic, load_agent
+from agents import DQN, TD3, ActorCritic, load_agent
 
 
 def test_building_and_loading_a_deep_agent_leaves_tensorflow_and_keras_streams_alone(tmp_path) -> None:
@@ -62,3 +63,25 @@ def test_a_global_mixed_precision_policy_keeps_discrete_observations_apart() -> 
                 assert not np.array_equal(out[0], out[1]) and not np.array_equal(out[2], out[3])
     finally:
         keras.mixed_precision.set_global_policy("float32")
+
+
+def test_td3_of_dtype_policy_float32_computes_in_float32_under_a_global_mixed_policy() -> None:
+    """dtype_policy="float32" (DDPG's and TD3's default) under a notebook's global mixed_bfloat16: the
+    critic's action scaling and its [observation, action] concatenation took the global policy, so the
+    critic saw its inputs rounded to bfloat16 (Q about 0.1% off) though every hidden layer was float32."""
+    obs = np.array([[0.3, -0.95, 7.77], [-0.6, 0.8, -3.1]], np.float32)
+    actions = np.array([[1.234], [-0.517]], np.float32)
+    env = gym.wrappers.ReshapeObservation(gym.make("Pendulum-v1"), (3, 1))  # a Flatten first
+
+    def q_values() -> list[np.ndarray]:
+        agent, shaped = TD3(env, seed=2, hidden=[16, 16]), obs.reshape(-1, 3, 1)
+        return [np.asarray(c([shaped, actions])) for c in agent.critics] + [agent.predict(shaped)]
+
+    expected = q_values()
+    keras.mixed_precision.set_global_policy("mixed_bfloat16")
+    try:
+        got = q_values()
+    finally:
+        keras.mixed_precision.set_global_policy("float32")
+    for a, b in zip(expected, got, strict=True):
+        np.testing.assert_array_equal(a, b)

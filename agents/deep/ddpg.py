@@ -135,7 +135,9 @@ class DDPG(OffPolicyAgent):
         unit_action = networks.scaled_to_bounds(
             action_input, self.action_space, "unit_action", type(self).__name__
         )
-        x = self._hidden_layers(keras.layers.Concatenate(name="obs_action")([features, unit_action]))
+        x = self._hidden_layers(
+            keras.layers.Concatenate(name="obs_action", dtype="float32")([features, unit_action])
+        )
         q_value = networks.dense(1, name="q_value", dtype="float32")(x)
         return keras.Model([obs_input, action_input], q_value, name="critic")
 

@@ -3,7 +3,8 @@
 Every layer here is float32 whatever Keras' global dtype policy (a notebook's
 `keras.mixed_precision.set_global_policy("mixed_bfloat16")` for its own models): a Discrete observation's
 index is exact in bfloat16 only to 256 (float16: 2048), so a one-hot of a larger state space taken in the
-global policy encoded other states than the agent saw (Taxi-v4's 257 as 256). A mixed layer after them
+global policy encoded other states than the agent saw (Taxi-v4's 257 as 256); a flattened or rescaled Box
+observation or action reaches DDPG's and TD3's float32 first layers unrounded. A mixed layer after them
 rounds its own inputs as it computes.
 """
 
@@ -33,7 +34,7 @@ def observation_input(space: gym.Space, name: str = "obs") -> tuple[keras.KerasT
         return inputs, features
     if isinstance(space, gym.spaces.Box):
         inputs = keras.Input(shape=space.shape, dtype="float32", name=name)
-        features = keras.layers.Flatten()(inputs) if len(space.shape) > 1 else inputs
+        features = keras.layers.Flatten(dtype="float32")(inputs) if len(space.shape) > 1 else inputs
         return inputs, features
     raise ValueError(f"unsupported observation space {space}: use Box or Discrete")
 
@@ -54,7 +55,7 @@ def scaled_to_bounds(x: keras.KerasTensor, space: gym.Space, name: str, owner: s
     low, high = np.asarray(space.low, np.float32).reshape(-1), np.asarray(space.high, np.float32).reshape(-1)
     half_range, middle = (high - low) / 2, (high + low) / 2
     scale, offset = (1.0 / half_range).tolist(), (-middle / half_range).tolist()
-    return keras.layers.Rescaling(scale, offset=offset, name=name)(x)
+    return keras.layers.Rescaling(scale, offset=offset, name=name, dtype="float32")(x)
 
 
 def observation_dtype(space: gym.Space) -> np.dtype:
