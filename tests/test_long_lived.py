@@ -85,3 +85,32 @@ def test_td3_of_dtype_policy_float32_computes_in_float32_under_a_global_mixed_po
         keras.mixed_precision.set_global_policy("float32")
     for a, b in zip(expected, got, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+class _Offset(gym.ObservationWrapper):
+    """CartPole seen by a sensor reading about 100: what observation normalisation is for."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        return (obs + 100.0).astype(np.float32)
+
+
+def test_observation_normalisation_is_float32_under_a_global_mixed_policy() -> None:
+    """normalize_observations=True under a notebook's global mixed_bfloat16: (x - mean) / std was computed
+    in bfloat16, where 100.05 is 100.0, so an observation half a deviation above a mean of 100 normalised to
+    anything from 0 to 1.06 instead of 0.5, and the networks learned from noise."""
+    keras.mixed_precision.set_global_policy("mixed_bfloat16")
+    try:
+        agent = ActorCritic(_Offset(gym.make("CartPole-v1")), seed=0, normalize_observations=True)
+    finally:
+        keras.mixed_precision.set_global_policy("float32")
+    agent.obs_moments.mean = np.array([100.0, 100.07, 99.97, 99.83])
+    agent.obs_moments.var = np.array([0.01, 0.2, 0.003, 0.3])
+    agent.obs_moments.write_into([agent.actor, agent.critic])
+    obs = (agent.obs_moments.mean + 0.5 * np.sqrt(agent.obs_moments.var))[None].astype(np.float32)
+    for model in (agent.actor, agent.critic):
+        normalised = keras.Model(model.inputs, model.get_layer("obs_clip_out").output)
+        np.testing.assert_allclose(np.asarray(normalised.predict(obs, verbose=0), np.float32), 0.5, atol=1e-3)

@@ -22,12 +22,17 @@ CLIP = 10.0
 
 
 def normalize_observations(x: keras.KerasTensor) -> keras.KerasTensor:
-    norm = keras.layers.BatchNormalization(center=False, scale=False, epsilon=1e-8, name=NORM_LAYER)
+    """Float32 under any global dtype policy: in bfloat16, (x - mean) / std of a mean of 100 and a deviation
+    of 0.1 reads 100.05 as 100.0 (a user's mixed_bfloat16 normalised such observations to noise)."""
+    f32 = "float32"
+    norm = keras.layers.BatchNormalization(
+        center=False, scale=False, epsilon=1e-8, name=NORM_LAYER, dtype=f32
+    )
     norm.trainable = False  # the agent writes its statistics; Keras never updates them
     x = norm(x)
-    x = keras.layers.Rescaling(1.0 / CLIP, name="obs_clip_in")(x)
-    x = keras.layers.Activation("hard_tanh", name="obs_clip")(x)
-    return keras.layers.Rescaling(CLIP, name="obs_clip_out")(x)
+    x = keras.layers.Rescaling(1.0 / CLIP, name="obs_clip_in", dtype=f32)(x)
+    x = keras.layers.Activation("hard_tanh", name="obs_clip", dtype=f32)(x)
+    return keras.layers.Rescaling(CLIP, name="obs_clip_out", dtype=f32)(x)
 
 
 class RunningMoments:
