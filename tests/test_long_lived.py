@@ -6,6 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import keras
 import numpy as np
+import pytest
 import tensorflow as tf
 
 from agents import DQN, TD3, ActorCritic, load_agent
@@ -114,3 +115,38 @@ def test_observation_normalisation_is_float32_under_a_global_mixed_policy() -> N
     for model in (agent.actor, agent.critic):
         normalised = keras.Model(model.inputs, model.get_layer("obs_clip_out").output)
         np.testing.assert_allclose(np.asarray(normalised.predict(obs, verbose=0), np.float32), 0.5, atol=1e-3)
+
+
+def test_deep_agents_train_as_in_float32_under_a_users_floatx_float64() -> None:
+    """A notebook that set `keras.config.set_floatx("float64")`: ActorCritic's and DQN's hidden layers took
+    float64 weights beside their float32 outputs, and the first update failed deep in TensorFlow ("Input 'y'
+    of 'Mul' Op has type float64 that does not match type float32"). They are float32 networks: the same
+    seed trains to the same weights as under float32."""
+
+    def trained() -> list[np.ndarray]:
+        ac = ActorCritic("CartPole-v1", seed=1).learn(200)
+        dqn = DQN("CartPole-v1", seed=1, learning_starts=50).learn(200)
+        return [*ac.actor.get_weights(), *ac.critic.get_weights(), *dqn.q_network.get_weights()]
+
+    expected = trained()
+    keras.config.set_floatx("float64")
+    try:
+        got = trained()
+    finally:
+        keras.config.set_floatx("float32")
+    for a, b in zip(expected, got, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_user_network_of_float64_weights_is_refused_by_name() -> None:
+    """A user's build_q_network under floatx float64, ending in a float32 layer as the error on its output
+    asks: refused when the agent is built, naming the weight, not as a dtype clash inside the first update."""
+
+    class Float64Torso(DQN):
+        def build_q_network(self) -> keras.Model:
+            inputs = keras.Input((4,))
+            x = keras.layers.Dense(8, activation="relu", dtype="float64")(inputs)
+            return keras.Model(inputs, keras.layers.Dense(2, dtype="float32")(x))
+
+    with pytest.raises(ValueError, match=r"float64 weights.*dtype='float32'"):
+        Float64Torso("CartPole-v1", seed=0)

@@ -189,7 +189,7 @@ class DQN(OffPolicyAgent):
         c = self.config
         online, target = self.q_network, self.target_networks["q_network"]
         optimizer = self.optimizers["optimizer"][0]
-        huber = keras.losses.Huber()
+        huber = keras.losses.Huber(dtype="float32")  # not floatx: a float64 one would not add to float32
         total_loss = tf.constant(0.0)
         for i in tf.range(c.gradient_steps):
             next_q_target = target(next_obs[i], training=False)

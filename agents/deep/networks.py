@@ -62,10 +62,12 @@ def dense(
     """A Dense layer with its own initialiser instance: orthogonal with `gain`, or Keras' default. A Keras 3
     initialiser instance without a seed repeats its values, so sharing one between layers of the same shape
     would start them identical; a fresh instance per layer draws its own seed. `dtype` is a Keras dtype policy
-    such as "mixed_bfloat16" (None: the global one, float32). `fan_in` (the layer's input width) asks for
-    PyTorch's default instead, weights and biases uniform in +-1/sqrt(fan_in): SB3's layers with
-    ortho_init=False; `gain` is then unused.
+    such as "mixed_bfloat16" (None: the global one; float32 where a user's floatx of float64 made that
+    float64). `fan_in` (the layer's input width) asks for PyTorch's default instead, weights and biases
+    uniform in +-1/sqrt(fan_in): SB3's layers with ortho_init=False; `gain` is then unused.
     """
+    if dtype is None and keras.config.dtype_policy().variable_dtype != "float32":
+        dtype = "float32"  # a user's floatx of float64: the updates step float32 weights (mixed ones stay)
     init, bias = "glorot_uniform" if gain is None else keras.initializers.Orthogonal(gain=gain), "zeros"
     if fan_in is not None:
         bound = 1.0 / np.sqrt(fan_in)
@@ -138,6 +140,13 @@ def check_model(
     dtype = keras.backend.standardize_dtype(outputs[0].dtype)
     if dtype != "float32":  # the updates compute in float32: a mixed-precision model ends in a float32 layer
         raise ValueError(f"the {what} gives {dtype}; end it with a float32 layer (dtype='float32')")
+    wide = [(w.path, keras.backend.standardize_dtype(w.dtype)) for w in model.trainable_weights]
+    wide = [(path, dtype) for path, dtype in wide if dtype != "float32"]  # a mixed policy's are float32 too
+    if wide:  # the updates and optimisers step float32 (a lookup's int64 count is not stepped)
+        raise ValueError(
+            f"the {what} has {wide[0][1]} weights ({wide[0][0]!r}): the agent steps float32 ones; give its "
+            "layers dtype='float32' (or keras.config.set_floatx('float32'))"
+        )
     if any(getattr(layer, "activity_regularizer", None) for layer in model_files.layers_of(model)):
         raise ValueError(f"the {what} has an activity_regularizer, which the updates do not add: remove it")
     if observations is not None:
