@@ -151,6 +151,8 @@ def main() -> None:
     seeds = common.require_seeds(common.parse_seeds(args.seeds), "tuning")
     grid, fixed = parse_pairs(args.grid, "--grid", True), parse_pairs(args.set, "--set", False)
     threshold = threshold_of(args.threshold, args.env)
+    if args.every is not None and args.every < 1:  # 0 was read as the default, below 0 hung SB3's side
+        common.fail(f"--every takes a positive number of env steps, got {args.every}")
     every = (args.every or max(2500, args.budget // 40)) if threshold is not None else 0
     grid_configs = configs(grid, fixed)
     if args.sb3:

@@ -196,3 +196,19 @@ def test_a_resume_keeps_a_failed_measurement(tmp_path):
     assert [r for r in json.loads(raw.read_text())["results"] if r.get("seed") == 1000] == [failed]
     assert "1000: failed (crashed)" in (tmp_path / "s.md").read_text()
     assert run(*args, "--retry-failed").returncode == 2  # only with --resume
+
+
+def test_an_evaluation_interval_below_one_step_is_refused(tmp_path):
+    """--every -500 used to hang SB3's side (its callback stepped the next evaluation backwards for ever, an
+    hour a seed until the timeout); --every 0 evaluated only at the cap (vs_sb3.py) or meant the default
+    (tune.py)."""
+    for every in ("0", "-500"):
+        line = refusal("bench/vs_sb3.py", "--only", "ac", "--seeds", "1000", "--every", every, "--tag", "t")
+        assert "--every" in line and every in line
+        out = tmp_path / f"tune{every}.json"
+        line = refusal(
+            "bench/tune.py", "--agent", "actor-critic", "--env", "CartPole-v1", "--seeds", "0",
+            "--budget", "5000", "--every", every, "--sb3", "a2c", "--out", str(out),
+        )  # fmt: skip
+        assert "--every" in line and every in line
+        assert not out.exists()
