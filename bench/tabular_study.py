@@ -163,11 +163,12 @@ def main(argv: list[str] | None = None) -> None:
     elapsed = time.perf_counter() - started
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
+    scaled = "" if args.budget_scale == 1.0 else f" x {args.budget_scale:g} (--budget-scale)"
     headers = ["configuration", "maps optimal"] + (["within 1% of V*"] if args.slip > 0 else [])
     headers += ["median gap", "IQM gap [95% CI]", "min - max gap"]
     print(
         f"maps: seeds {seeds[0]}-{seeds[-1]} ({args.maps}), agent seed = map seed, slip {args.slip}, "
-        f"gamma {GAMMA}, budget max(50k, 200 x n_states) steps; overrides {overrides or 'none'}; "
+        f"gamma {GAMMA}, budget max(50k, 200 x n_states) steps{scaled}; overrides {overrides or 'none'}; "
         f"{elapsed:.0f} s"
     )
     print("| " + " | ".join(headers) + " |")

@@ -212,3 +212,16 @@ def test_an_evaluation_interval_below_one_step_is_refused(tmp_path):
         )  # fmt: skip
         assert "--every" in line and every in line
         assert not out.exists()
+
+
+def test_the_tabular_study_says_when_its_budget_was_scaled(tmp_path):
+    """A diagnosis at --budget-scale 0.02 trained 1,152 steps on map 0 and printed "budget max(50k, 200 x
+    n_states) steps", the presets' own, above its table."""
+    args = ["bench/tabular_study.py", "--maps", "tuning", "--n-maps", "1", "--configs", "q-learning"]
+    args += ["--workers", "1", "--json", str(tmp_path / "rows.json")]
+    scaled = run(*args, "--budget-scale", "0.02")
+    assert scaled.returncode == 0, scaled.stderr
+    assert json.loads((tmp_path / "rows.json").read_text())[0]["steps"] == 1152  # 0.02 x 200 x 288 states
+    assert "budget max(50k, 200 x n_states) steps x 0.02 (--budget-scale)" in scaled.stdout.splitlines()[0]
+    plain = run(*args[:-2], "--budget-scale", "1")
+    assert "budget max(50k, 200 x n_states) steps;" in plain.stdout.splitlines()[0]
