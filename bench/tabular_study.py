@@ -142,7 +142,9 @@ def main(argv: list[str] | None = None) -> None:
     configs = args.configs.split(",")
     unknown = [c for c in configs if c not in CONFIGS]
     if unknown:
-        raise SystemExit(f"unknown configuration {unknown[0]!r}; choose from {', '.join(CONFIGS)}")
+        common.fail(f"unknown configuration {unknown[0]!r}; choose from {', '.join(CONFIGS)}")
+    if args.n_maps < 1:
+        common.fail(f"--n-maps takes a positive number of maps, got {args.n_maps}")
     seeds = map_seeds(args.maps, args.n_maps, args.first_map)
     overrides = parse_pairs(args.set, "--set", many=False)
     tasks = [

@@ -225,3 +225,9 @@ def test_the_tabular_study_says_when_its_budget_was_scaled(tmp_path):
     assert "budget max(50k, 200 x n_states) steps x 0.02 (--budget-scale)" in scaled.stdout.splitlines()[0]
     plain = run(*args[:-2], "--budget-scale", "1")
     assert "budget max(50k, 200 x n_states) steps;" in plain.stdout.splitlines()[0]
+
+
+def test_the_tabular_study_refuses_bad_input_with_one_line():
+    """--n-maps 0 ended in a traceback (min() of no seeds); an unknown configuration exited 1, not 2."""
+    assert "--n-maps" in refusal("bench/tabular_study.py", "--maps", "report", "--n-maps", "0")
+    assert "'nope'" in refusal("bench/tabular_study.py", "--maps", "report", "--configs", "nope")
