@@ -14,7 +14,7 @@ episodes reset with seeds 20000, 20001, ..., not the report's 10000-10019.
   count solved and the steps to solve (an unsolved run counts its budget), best first: most solved, then
   the lowest median steps, then the lowest IQM.
 - Otherwise (or --threshold none): train the budget, evaluate once; report the final greedy mean, best
-  first by IQM.
+  first by IQM, a config with failed runs after those without (a failed run's return is unknown).
 With `--sb3 ALGO`, SB3's ALGO with rl-zoo3's hyperparameters runs on the same tuning seeds and episodes as
 one more config, {"sb3": ALGO}: a bar measured where the candidates are (tuning episodes are not the
 report's).
@@ -103,8 +103,8 @@ def rank(runs: list[dict[str, Any]], n_configs: int, threshold: float | None) ->
         table.append(entry)
 
     def order(e: dict[str, Any]) -> tuple:
-        if "final_return" in e:
-            return (-e["final_return"]["iqm"], -e["final_return"]["mean"])
+        if "final_return" in e:  # a failed run's return is unknown: fewer failures first, not survivors' IQM
+            return (e["failed"], -e["final_return"]["iqm"], -e["final_return"]["mean"])
         if "steps_to_solve" in e:
             s = e["steps_to_solve"]
             return (-s["solved"] / e["runs"], s["median"], s["iqm"])

@@ -231,3 +231,16 @@ def test_the_tabular_study_refuses_bad_input_with_one_line():
     """--n-maps 0 ended in a traceback (min() of no seeds); an unknown configuration exited 1, not 2."""
     assert "--n-maps" in refusal("bench/tabular_study.py", "--maps", "report", "--n-maps", "0")
     assert "'nope'" in refusal("bench/tabular_study.py", "--maps", "report", "--configs", "nope")
+
+
+def test_tuning_does_not_rank_a_config_on_the_runs_that_survived():
+    """Final returns: config 1 crashed on two seeds of three and used to rank first on its one survivor."""
+
+    def ran(i: int, seed: int, **result: Any) -> dict[str, Any]:
+        return {"config_index": i, "overrides": {"lr": i}, "seed": seed, "train_seconds": 1.0, **result}
+
+    runs = [ran(0, s, final_mean=-150.0) for s in range(3)] + [ran(1, 0, final_mean=-120.0)]
+    runs += [ran(1, s, error="exit status 1: NaN") for s in (1, 2)]
+    ranking = bench_eval(f"__import__('tune').rank({runs!r}, 2, None)")
+    assert [e["config_index"] for e in ranking] == [0, 1]
+    assert ranking[1]["failed"] == 2
