@@ -14,7 +14,6 @@ import concurrent.futures
 import inspect
 import json
 import os
-import platform
 import signal
 import statistics
 import subprocess
@@ -22,9 +21,10 @@ import sys
 import time
 from collections.abc import Callable
 from datetime import datetime, timezone
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
+
+from machine_info import machine, package_version  # noqa: F401  (re-exported: common.machine())
 
 BENCH = Path(__file__).resolve().parent
 OUT = BENCH / "out"
@@ -262,34 +262,6 @@ def _hms(seconds: float) -> str:
 
 
 # ---- the machine and the numbers ---------------------------------------------------------------------
-
-
-def package_version(name: str) -> str:
-    try:
-        return version(name)
-    except PackageNotFoundError:
-        return "not installed"
-
-
-def machine() -> dict[str, Any]:
-    """What the results.md header says about where and with what the numbers were taken."""
-    cpu = "unknown"
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.is_file():
-        for line in cpuinfo.read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    packages = ("tensorflow", "keras", "torch", "stable-baselines3", "gymnasium", "numpy")
-    return {
-        "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "nproc": os.cpu_count(),
-        "cpu": cpu,
-        "os": platform.platform(),
-        "python": platform.python_version(),
-        **{pkg: package_version(pkg) for pkg in packages},
-        "load_average_at_start": os.getloadavg() if hasattr(os, "getloadavg") else None,
-    }
 
 
 def spread(values: list[float]) -> tuple[float, float, float] | None:

@@ -12,6 +12,7 @@ from typing import Any
 
 import common
 import tabular_speed
+from machine_info import describe
 
 COMPARISONS = {
     "ac": ("ActorCritic vs SB3 A2C", "ActorCritic (its preset)", "SB3 A2C (rl-zoo3 hyperparameters)"),
@@ -214,7 +215,7 @@ def markdown(results: dict[str, Any], notes: str = "") -> str:
     parts = [
         "# keras-actor-critic vs Stable-Baselines3 on CartPole-v1\n",
         f"- Date: {m['date']}",
-        f"- Machine: {m['nproc']} cores, {m['cpu']}, {m['os']}; "
+        f"- Machine: {describe(m)}, {m['os']}; "
         f"load average at start {', '.join(f'{x:.2f}' for x in m['load_average_at_start'] or [])}",
         f"- Python {m['python']}, tensorflow {m['tensorflow']}, keras {m['keras']}, torch {m['torch']}, "
         f"stable-baselines3 {m['stable-baselines3']}, gymnasium {m['gymnasium']}, numpy {m['numpy']}",

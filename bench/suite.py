@@ -30,6 +30,7 @@ from typing import Any
 
 import common
 import workers
+from machine_info import describe, same_machine
 from suite_rows import ROWS, Row, pick_rows
 
 WORKER = Path(workers.__file__).resolve()
@@ -122,6 +123,8 @@ def run(args: argparse.Namespace, raw_path: Path) -> dict[str, Any]:
         "episodes": args.episodes,
         "parallel": args.parallel,
         "resumed": (previous or {}).get("resumed", []) + ([previous["machine"]["date"]] if previous else []),
+        "resumed_machines": (previous or {}).get("resumed_machines", [])
+        + ([previous["machine"]] if previous else []),
         "random": random_returns(sorted({row.env for row in rows}), args.episodes),
         "results": list(kept),
     }
@@ -223,11 +226,13 @@ def markdown(results: dict[str, Any]) -> str:
 
     m, seeds = results["machine"], results["seeds"]
     at_once = results["parallel"]
+    earlier = sorted({describe(e) for e in results.get("resumed_machines", []) if not same_machine(e, m)})
     lines = [
         "# Ours vs SB3 (rl-zoo3 hyperparameters): the suite\n",
         f"- Date: {m['date']}" + (f"; resumed a run of {', '.join(results['resumed'])}" if results["resumed"]
                                   else ""),
-        f"- Machine: {m['nproc']} cores, {m['cpu']}; Python {m['python']}, tensorflow {m['tensorflow']}, "
+        *[f"- **The resumed run's measurements were taken on another machine**: {d}" for d in earlier],
+        f"- Machine: {describe(m)}; Python {m['python']}, tensorflow {m['tensorflow']}, "
         f"keras {m['keras']}, torch {m['torch']}, stable-baselines3 {m['stable-baselines3']}, "
         f"gymnasium {m['gymnasium']}",
         f"- Report seeds {describe_seeds(seeds)}; each measurement its own process, ours and SB3's "

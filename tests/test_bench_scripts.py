@@ -244,3 +244,38 @@ def test_tuning_does_not_rank_a_config_on_the_runs_that_survived():
     ranking = bench_eval(f"__import__('tune').rank({runs!r}, 2, None)")
     assert [e["config_index"] for e in ranking] == [0, 1]
     assert ranking[1]["failed"] == 2
+
+
+def test_a_results_header_names_the_cpus_vector_extensions():
+    """Both kinds of machine the figures come from call themselves "AMD EPYC"; a seed's run differs between
+    AVX2 and AVX-512, so the header names the extensions (here, those of this machine's /proc/cpuinfo)."""
+    flags = next(
+        set(line.partition(":")[2].split())
+        for line in Path("/proc/cpuinfo").read_text().splitlines()
+        if line.startswith("flags")
+    )
+    m = bench_eval("__import__('common').machine()")
+    assert m["cpu_extensions"] == [
+        x for x in ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16") if x in flags
+    ]
+    line = bench_eval(f"__import__('machine_info').describe({m!r})")
+    assert line.startswith(f"{m['nproc']} cores, {m['cpu']} (") and ", ".join(m["cpu_extensions"]) in line
+
+
+def test_a_suite_resumed_on_another_machine_says_so(tmp_path):
+    """A resume kept only the earlier run's date: a table whose SB3 side was measured on an AVX2 machine and
+    ours on an AVX-512 one named the second machine alone."""
+    raw = tmp_path / "suite.json"
+    earlier = {"date": "2026-12-24 01:05 UTC", "nproc": 96, "cpu": "AMD EPYC", "cpu_extensions": ["avx2"]}
+    kept = {"row": "td3-mcc", "side": "ours", "seed": 1000, "budget": 1, "episodes": 1, "error": "crashed"}
+    raw.write_text(json.dumps({"machine": earlier, "results": [kept]}))
+    done = run(
+        "bench/suite.py", "--rows", "td3-mcc", "--seeds", "1000", "--sides", "ours", "--steps", "1",
+        "--episodes", "1", "--raw", str(raw), "--out", str(tmp_path / "s.md"), "--resume",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    header = (tmp_path / "s.md").read_text().split("\n\n")[1]
+    assert "another machine**: 96 cores, AMD EPYC (avx2)" in header
+    here = bench_eval("__import__('machine_info').describe(__import__('common').machine())")
+    assert f"- Machine: {here};" in header
+    assert "resumed a run of 2026-12-24 01:05 UTC" in header
