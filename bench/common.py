@@ -197,6 +197,15 @@ def require_seeds(seeds: list[int], purpose: str) -> list[int]:
     return seeds
 
 
+def require_positive(args: Any, *names: str) -> None:
+    """Exit 2 naming the first of the options (counts, seconds) given a value <= 0: suite.py's --steps 0 meant
+    the rows' own budgets (hours of them), tune.py's --budget 0 a run of no steps."""
+    for name in names:
+        value = getattr(args, name)
+        if value is not None and value <= 0:
+            fail(f"--{name.replace('_', '-')} takes a positive number, got {value}")
+
+
 def fail(message: str) -> None:
     """A bad command line: one line on stderr, exit status 2."""
     print(f"error: {message}", file=sys.stderr)

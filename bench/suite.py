@@ -330,6 +330,7 @@ def main() -> None:
     if args.retry_failed and not args.resume:
         parser.error("--retry-failed goes with --resume")
     args.seeds = common.require_seeds(common.parse_seeds(args.seeds), "report")
+    common.require_positive(args, "steps", "episodes", "timeout")
     if args.quick:
         args.seeds, args.steps, args.episodes = args.seeds[:1], args.steps or 2000, min(args.episodes, 3)
     tag = "_quick" if args.quick else ""

@@ -149,6 +149,7 @@ def main() -> None:
     args = parser.parse_args()
     common.stop_children_with_me()
     seeds = common.require_seeds(common.parse_seeds(args.seeds), "tuning")
+    common.require_positive(args, "budget", "episodes", "timeout")
     grid, fixed = parse_pairs(args.grid, "--grid", True), parse_pairs(args.set, "--set", False)
     threshold = threshold_of(args.threshold, args.env)
     if args.every is not None and args.every < 1:  # 0 was read as the default, below 0 hung SB3's side

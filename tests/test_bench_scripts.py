@@ -279,3 +279,18 @@ def test_a_suite_resumed_on_another_machine_says_so(tmp_path):
     here = bench_eval("__import__('machine_info').describe(__import__('common').machine())")
     assert f"- Machine: {here};" in header
     assert "resumed a run of 2026-12-24 01:05 UTC" in header
+
+
+def test_a_count_or_timeout_below_one_is_refused(tmp_path):
+    """suite.py --steps 0 ran the rows' own budgets (hours) without saying so; tune.py --budget 0 "tuned" on
+    runs of no steps; --episodes 0 failed every measurement one process at a time."""
+    suite = ["bench/suite.py", "--rows", "td3-mcc", "--seeds", "1000", "--sides", "ours"]
+    suite += ["--raw", str(tmp_path / "s.json"), "--out", str(tmp_path / "s.md")]
+    tune = ["bench/tune.py", "--agent", "td3", "--env", "Pendulum-v1", "--seeds", "0", "--threshold", "none"]
+    tune += ["--out", str(tmp_path / "t.json")]
+    assert "--budget" in refusal(*tune, "--budget", "0")
+    assert "--episodes" in refusal(*tune, "--budget", "100", "--episodes", "0")
+    assert "--timeout" in refusal(*tune, "--budget", "100", "--timeout", "-1")
+    assert "--episodes" in refusal(*suite, "--steps", "1", "--episodes", "0")
+    assert "--steps" in refusal(*suite, "--steps", "0")
+    assert not any(tmp_path.iterdir())
