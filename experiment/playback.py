@@ -59,13 +59,28 @@ def episode_gif(
         raise ValueError(
             f"episode_gif needs an env made with render_mode='rgb_array', not {env.render_mode!r}"
         )
+    out = gif_path(out)
     frames: list[Any] = []
     play(agent, env, seed, frames.append, deterministic)
     fps = env.metadata.get("render_fps") or 30
     images = [Image.fromarray(np.asarray(frame, np.uint8)) for frame in frames]
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    images[0].save(out, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    images[0].save(
+        out, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
+    )
     return len(images)
+
+
+def gif_path(path: str | os.PathLike) -> Path:
+    """Where a GIF goes: a name without a suffix gets ".gif" (as a figure's gets ".png"); another suffix is
+    refused, as Pillow picks the format from it (--gif ep.jpg ended in a KeyError, ep in "unknown file
+    extension", both after the episode was played)."""
+    out = Path(path)
+    if not out.suffix:
+        return out.with_name(f"{out.name}.gif")
+    if out.suffix.lower() != ".gif":
+        raise UsageError(f"--gif writes a GIF: {out} should end in .gif")
+    return out
 
 
 MAP_KEYS = ("desc", "random_map", "map_seed", "n_mines", "n_powers")
@@ -94,6 +109,7 @@ def evaluate_save(
     """Episodes of a save (on its own env, or on `env`), greedy unless `deterministic` is False (rl-zoo3's
     --stochastic; the actions sampled from a stream of `seed`): a table of returns; one shown or recorded."""
     positive_count("--episodes", episodes)
+    gif = None if gif is None else gif_path(gif)  # refused before the save is loaded and played
     save = saving.resolve_save(folder)
     config = read_config(save)
     env_id = env or config.get("env_id")

@@ -49,3 +49,23 @@ def test_a_run_on_an_env_with_no_time_limit_finishes_its_evaluations(tmp_path: P
     out, err = capsys.readouterr()
     assert json.loads(out.strip().splitlines()[-1])["returns"] == [-10_000.0] * 5
     assert len(err.splitlines()) == 1 and err.startswith(said), err
+
+
+def test_gif_takes_a_gif_name_and_says_so_of_any_other(tmp_path: Path, capsys) -> None:
+    """--gif ep.jpg ended in a KeyError traceback (exit 1) from Pillow, after the episode was played; --gif
+    ep (no suffix) in "unknown file extension:". A name without a suffix now gets .gif, as a figure's gets
+    .png, and another suffix is refused before the save is loaded."""
+    from PIL import Image
+
+    assert main([*TRAIN, "--out", str(tmp_path / "run")]) == 0
+    capsys.readouterr()
+    run = str(tmp_path / "run")
+    for name in ("ep.jpg", "ep.png"):
+        assert main(["--evaluate", run, "--episodes", "1", "--gif", str(tmp_path / name)]) == 2
+        out, err = capsys.readouterr()
+        assert err == f"train.py: error: --gif writes a GIF: {tmp_path / name} should end in .gif\n"
+        assert out == "" and not (tmp_path / name).exists()
+    assert main(["--evaluate", run, "--episodes", "1", "--gif", str(tmp_path / "ep")]) == 0
+    assert capsys.readouterr().out.startswith(f"wrote {tmp_path / 'ep.gif'} (")
+    with Image.open(tmp_path / "ep.gif") as image:
+        assert image.format == "GIF" and image.n_frames > 1
