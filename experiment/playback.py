@@ -17,7 +17,7 @@ from agents import env_args, saving
 from agents.base import read_config
 from agents.evaluation import evaluate, time_limit
 from agents.registry import agent_name
-from experiment import runs
+from experiment import results, runs
 from experiment.inputs import UsageError, make_env, positive_count, registered_id
 
 if TYPE_CHECKING:
@@ -138,13 +138,13 @@ def evaluate_save(
         if verbose:
             print(f"wrote {gif} ({frames} frames)")
     returns = evaluate(agent, eval_env, episodes, deterministic, seed=seed)
-    result = {**runs.report(agent, run, save, returns, eval_env), "deterministic": deterministic}
+    result = {**results.report(agent, run, save, returns, eval_env), "deterministic": deterministic}
     if verbose:
         actions = "" if deterministic else ", actions sampled"
         print(f"{type(agent).__name__} from {save} ({agent.num_timesteps} steps) on {env_id}{actions}")
         print(" episode      return")
         print("\n".join(f"{i:8d} {r:11.2f}" for i, r in enumerate(returns, 1)))
-        print(runs.summary_line(result))
+        print(results.summary_line(result))
     return result
 
 

@@ -16,17 +16,15 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
 from agents import config as cfg
 from agents import registry, saving
 from agents.base import read_config
-from agents.evaluation import evaluate
 from agents.registry import CLASSES, agent_name, is_tabular, load_agent, preset, preset_timesteps
-from experiment import figures, folder_lock, maze_figures
-from experiment.exact import exact_check, exact_line, stop_note
+from experiment import folder_lock
 from experiment.inputs import UsageError, check_env_id, make_env, positive_count
 from experiment.quiet import quiet_agent_class, quiet_tensorflow
+from experiment.results import finish_run, threshold_of
 from experiment.training import Checks, Session, learn_with_checks
 
 DEFAULT_TIMESTEPS = 100_000
@@ -135,11 +133,6 @@ def never_saved(folder: Path) -> bool:
     is not this, and loading it names the damaged file)."""
     saves = (folder / name for name in ("model", "checkpoint", "best"))
     return (folder / "run.json").is_file() and not any(saving.has_save_folder(save) for save in saves)
-
-
-def threshold_of(env: gym.Env) -> float | None:
-    spec = getattr(env, "spec", None)
-    return None if spec is None or spec.reward_threshold is None else float(spec.reward_threshold)
 
 
 # ---- training -----------------------------------------------------------------------------------------
@@ -291,59 +284,12 @@ def train(
         solved = learn_with_checks(agent, timesteps, session, checks, on_save=keep_run)
         agent.save(out / "model")
         keep_run()
-    returns = evaluate(agent, eval_env, spec.episodes, seed=FINAL_SEED)
-    title = f"{type(agent).__name__} on {spec.env} (seed {spec.seed})"
-    figures.learning_curve(out / "metrics.csv", out / "learning_curve.png", title=title, threshold=threshold)
-    if spec.env == "RobotMaze-v0":
-        maze_figures.policy_map(agent, eval_env, out / "policy.png")
     value = checks.stop_value if solved else None  # what confirmed the stop, on an env with a model
-    result = report(agent, run, out, returns, eval_env) | {"stopped_when_solved": solved, "stop_value": value}
-    if verbose:
-        print(f"{summary_line(result)}\nrun folder: {out}")
-    return result
+    return finish_run(
+        agent, out, run, eval_env, seed=FINAL_SEED, solved=solved, stop_value=value, verbose=verbose
+    )
 
 
 def run_job(spec: dict[str, Any], out: str) -> dict[str, Any]:
     """One run of a sweep, from JSON: what a backend's worker calls."""
     return start_run(RunSpec.from_json(spec), out, progress=False, verbose=False, sweep_job=True)
-
-
-# ---- results ------------------------------------------------------------------------------------------
-
-
-def report(agent: Any, run: dict[str, Any], out: Path, returns: list[float], env: gym.Env) -> dict:
-    """The JSON result of a run or an evaluation (`episodes`: how many episodes the mean is over; `exact`:
-    the greedy policy against the optimum where `env` has a model, else None)."""
-    mean = float(np.mean(returns))
-    threshold = threshold_of(env)
-    return {
-        "agent": run["agent"],
-        "env": run["env"],
-        "seed": run["seed"],
-        "num_timesteps": int(agent.num_timesteps),
-        "mean_return": mean,
-        "std_return": float(np.std(returns)),
-        "episodes": len(returns),
-        "train_seconds": round(float(run.get("train_seconds", 0.0)), 3),
-        "out": str(out),
-        "returns": [float(r) for r in returns],
-        "train_episodes": len(agent.episode_returns),
-        "reward_threshold": threshold,
-        "solved": None if threshold is None else bool(mean >= threshold),
-        "best_mean_return": run.get("best_mean_return"),
-        "best_step": run.get("best_step"),
-        "hyperparameters": agent.hyperparameters,
-        "exact": exact_check(agent, env),
-    }
-
-
-def summary_line(result: dict[str, Any]) -> str:
-    line = (
-        f"{result['env']}: mean return {result['mean_return']:.2f} ± {result['std_return']:.2f} "
-        f"over {result['episodes']} episodes after {result['num_timesteps']} steps"
-    )
-    if result["reward_threshold"] is not None:
-        verdict = "solved" if result["solved"] else "not solved"
-        line += f" ({verdict}: threshold {result['reward_threshold']:g})"
-    line += stop_note(result.get("stop_value")) if result.get("stopped_when_solved") else ""
-    return line + (f"\n{exact_line(result['exact'])}" if result.get("exact") else "")

@@ -199,3 +199,26 @@ def test_ctrl_c_of_a_sweep_without_out_names_the_folder_it_made(tmp_path):
     assert made.name.startswith("RobotMaze-v0__q-learning__sweep__")
     resume = f"python train.py --resume runs/{made.name} --workers 1"
     assert last == f"interrupted: finished runs are kept; go on with: {resume}", last
+
+
+def test_ctrl_c_after_training_says_the_save_is_whole(tmp_path):
+    """SIGINT during the final evaluation (or the figures) exited 130 without a word: no learning_curve.png,
+    and nothing said that model/ held the whole run. It now says so, and how to evaluate it."""
+    import time
+
+    out = tmp_path / "run"
+    args = ["--agent", "q-learning", "--env", "RobotMaze-v0", "--out", str(out), "-n", "2000"]
+    args += ["--eval-every", "0", "--episodes", "100000000", "--no-progress"]  # an endless final evaluation
+
+    def evaluating() -> bool:
+        if not (out / "model" / "config.json").is_file():
+            return False
+        time.sleep(0.5)  # past run.json's last write, into the evaluation
+        return True
+
+    last = _interrupted(args, evaluating)
+    assert last == (
+        f"interrupted after training: {out}/model holds all 2000 steps, but its final evaluation and "
+        f"figures were not made; evaluate it with: python train.py --evaluate {out}"
+    ), last
+    assert not (out / "learning_curve.png").exists()

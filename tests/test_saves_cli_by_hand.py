@@ -21,7 +21,8 @@ from experiment.cli import main
 from experiment.inputs import UsageError
 from experiment.jobs import call_job
 from experiment.logs import MetricsLog
-from experiment.runs import RunSpec, report, resume_run, start_run
+from experiment.results import report
+from experiment.runs import RunSpec, resume_run, start_run
 
 MAZE = "RobotMaze-v0"
 LAKE = "FrozenLake-v1"
