@@ -104,6 +104,7 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+        leftovers.release(tmp)
 
 
 def file_in_the_way(path: Path) -> Path | None:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents import QLearning, load_agent, space_json
+from agents import QLearning, leftovers, load_agent, space_json
 
 MAZE = "RobotMaze-v0"
 
@@ -327,3 +327,14 @@ def test_env_arguments_of_numpy_and_tuple_types_are_saved_and_others_refused_at_
     gym.register("ObjectKwarg-v0", entry_point=type(env.unwrapped), kwargs=kwargs, max_episode_steps=20)
     QLearning("ObjectKwarg-v0", seed=0).learn(10).save(tmp_path / "registered")
     assert load_agent(tmp_path / "registered").num_timesteps == 10
+
+
+def test_a_copy_left_by_an_earlier_process_of_this_pid_is_removed(tmp_path: Path) -> None:
+    """A job restarted after a kill often has the killed one's pid and host name (a container's restart: the
+    same hostname, and the job pid 1 again): its copies were kept for good, their pid being alive (ours)."""
+    path = tmp_path / "s"
+    left = tmp_path / (leftovers.temp_folder(path).name[:-8] + "0123abcd")  # this host and pid, another save
+    left.mkdir()
+    (left / "tables.npz").write_bytes(b"half")
+    QLearning(MAZE, seed=0).learn(50).save(path)
+    assert os.listdir(tmp_path) == ["s"]
