@@ -276,9 +276,9 @@ def train(
         out, agent, total_timesteps=timesteps, progress=progress, seconds_offset=run["train_seconds"]
     ) as session:
 
-        def keep_run() -> None:
-            run.update(train_seconds=session.seconds, best_mean_return=checks.best_mean_return)
-            run.update(best_step=checks.best_step)
+        def keep_run(checkpoint: bool = True) -> None:  # a best alone: the seconds a resume goes on from stay
+            run.update(train_seconds=session.seconds if checkpoint else run["train_seconds"])
+            run.update(best_mean_return=checks.best_mean_return, best_step=checks.best_step)
             write_run(out, run)
 
         solved = learn_with_checks(agent, timesteps, session, checks, on_save=keep_run)

@@ -131,12 +131,13 @@ def learn_with_checks(
     timesteps: int,
     session: Session,
     checks: Checks,
-    on_save: Callable[[], None] | None = None,
+    on_save: Callable[[bool], None] | None = None,
 ) -> bool:
     """`agent.learn` in chunks that end at each evaluation and checkpoint point; True if stopped as solved.
 
-    A new best evaluation saves best/, a checkpoint saves checkpoint/; each then calls `on_save`, so the
-    record of the best (run.json's) never lags behind best/ when a run dies before its next checkpoint.
+    A new best evaluation saves best/, a checkpoint saves checkpoint/; each then calls `on_save(checkpoint)`,
+    so the record of the best (run.json's) never lags behind best/ when a run dies before its next checkpoint
+    (`checkpoint` False after a best alone: the rest of the record stays the checkpoint's, a resume's start).
     Ctrl-C saves a checkpoint before the KeyboardInterrupt goes on.
     """
     end = agent.num_timesteps + timesteps
@@ -154,7 +155,7 @@ def learn_with_checks(
             if checkpoint:
                 agent.save(folder / "checkpoint")
             if on_save is not None and (checkpoint or (checks.best_mean_return, checks.best_step) != best):
-                on_save()
+                on_save(checkpoint)
             if solved:
                 return True
     except KeyboardInterrupt:
@@ -165,7 +166,7 @@ def learn_with_checks(
         del agent.episode_returns[kept:], agent.episode_lengths[kept:]
         agent.save(folder / "checkpoint")
         if on_save is not None:
-            on_save()
+            on_save(True)
         left = end - agent.num_timesteps  # the rest of this command's steps (none in its last evaluation)
         then = f"go on with: python train.py --resume {shlex.quote(str(folder))} --timesteps {left}"
         print(

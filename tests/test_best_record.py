@@ -63,6 +63,9 @@ def test_a_run_that_dies_after_a_new_best_keeps_its_record_of_it(tmp_path: Path)
     assert _steps_of(run / "best") == best_step
     record = json.loads((run / "run.json").read_text())
     assert (record["best_step"], record["best_mean_return"]) == (best_step, best_mean)
+    with (run / "metrics.csv").open() as f:  # its seconds are the checkpoint's, where a resume goes on from
+        past = [float(r["seconds"]) for r in csv.DictReader(f) if int(r["step"]) > 3000]
+    assert round(record["train_seconds"], 3) <= min(past)  # a best's record counted what a resume redoes
 
     CrashingMaze.first = None
     result = resume_run(run, 500, verbose=False)  # from step 3000: one evaluation, at 3500
