@@ -9,7 +9,7 @@ import keras
 import numpy as np
 import pytest
 
-from agents import DDPG, TD3, load_agent
+from agents import DDPG, TD3, ActorCritic, load_agent
 from agents.deep import bounds, networks
 
 KWARGS = dict(seed=2, learning_starts=50, batch_size=32, buffer_size=1000, hidden=(16,))
@@ -143,3 +143,18 @@ def test_an_integer_box_gets_whole_actions_of_its_own_dtype_the_nearest_to_the_a
     assert actions.dtype == np.int64 and all(env.action_space.contains(a) for a in actions)
     np.testing.assert_array_equal(actions, np.clip(np.rint(agent.acting_output(obs)), 0, 4))
     assert agent.predict(np.zeros(2)).tolist() == [1, 3]  # what it learned
+
+
+def test_actor_critic_gives_an_integer_box_the_nearest_whole_action_too() -> None:
+    """ActorCritic cast its Gaussian's actions to an integer Box's dtype, which truncates (2.9 went as 2),
+    where DDPG and TD3 give the nearest: a mean on an action got the one below it half the time."""
+    agent = ActorCritic(StrictInteger(), seed=0)
+    mean = agent.actor.get_layer("mean")
+    kernel, bias = mean.get_weights()
+    mean.set_weights([kernel * 300.0, bias + 2.0])  # means over the whole range, not all near 0
+    obs = np.random.default_rng(0).uniform(-1, 1, (64, 2))
+    means = np.asarray(agent.actor(obs.astype(np.float32)))
+    assert (means > 0.5).any() and (means < 3.5).any()
+    actions = agent.predict(obs)
+    assert actions.dtype == np.int64
+    np.testing.assert_array_equal(actions, np.clip(np.rint(means), 0, 4))

@@ -21,7 +21,7 @@ import tensorflow as tf
 
 from agents import env_checks, saving
 from agents.base import Agent
-from agents.deep import graph_calls, model_files, networks, normalization
+from agents.deep import bounds, graph_calls, model_files, networks, normalization
 from agents.deep.actor_critic_config import ActorCriticConfig
 from agents.deep.fast_forward import FastForward
 from agents.deep.normalization import ReturnNormalizer, RunningMoments, normalize_observations
@@ -246,7 +246,7 @@ class ActorCritic(Agent):
     def _env_actions(self, actions: np.ndarray) -> np.ndarray:
         if self.discrete_actions:
             return actions.astype(np.int64) + self.action_space.start
-        return np.clip(actions, self.action_space.low, self.action_space.high).astype(self.action_space.dtype)
+        return bounds.in_space(actions, self.action_space)  # an integer Box's: the nearest whole actions
 
     def _step(self) -> list[tuple[float, int]]:
         """One step of every env, stored at row t of the rollout; the update runs when the rollout is full."""

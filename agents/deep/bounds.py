@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import keras
 import numpy as np
 
@@ -31,6 +32,16 @@ _RANGES: dict[str, tuple[float, float]] = {
     "hard_sigmoid": (0.0, 1.0),
 }
 """Keras activations by name and the interval they map every input into."""
+
+
+def in_space(actions: np.ndarray, space: gym.spaces.Box) -> np.ndarray:
+    """Actions as a Box's env takes them: clipped to its own bounds in its own dtype (a float64 bound such
+    as -0.3 rounds below itself in float32, and an action clipped to that fell outside the space); for an
+    integer Box the nearest whole actions (a cast truncates: 2.9 went as 2). What an agent stores and learns
+    from is its own float action."""
+    if space.dtype.kind != "f":
+        return np.clip(np.rint(actions), space.low, space.high).astype(space.dtype)
+    return np.clip(actions.astype(space.dtype), space.low, space.high)
 
 
 def output_interval(model: keras.Model) -> tuple[np.ndarray, np.ndarray] | None:

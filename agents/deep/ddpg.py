@@ -257,14 +257,9 @@ class DDPG(OffPolicyAgent):
         return action if self.action_space.dtype == np.float32 else self._in_space(action)
 
     def _in_space(self, actions: np.ndarray) -> np.ndarray:
-        """Actions as the env takes them: clipped to a float Box's own bounds in its own dtype. A float64
-        bound such as -0.3 rounds below itself in float32, and a float32 action clipped to it fell outside
-        the env's space (float32 spaces: the same numbers as the float32 clip). An integer Box gets the
-        nearest whole action (its env got float32 ones, outside its space); the replay keeps the actor's."""
-        space = self.action_space
-        if space.dtype.kind != "f":
-            return np.clip(np.rint(actions), space.low, space.high).astype(space.dtype)
-        return np.clip(actions.astype(space.dtype), space.low, space.high)
+        """Actions as the env takes them (float32 spaces: the same numbers as the float32 clip); an integer
+        Box's are whole (its env got float32 ones, outside its space); the replay keeps the actor's."""
+        return bounds.in_space(actions, self.action_space)
 
     # ---- prediction -----------------------------------------------------------------------------------
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
