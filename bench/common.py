@@ -198,8 +198,9 @@ def require_seeds(seeds: list[int], purpose: str) -> list[int]:
 
 
 def require_positive(args: Any, *names: str) -> None:
-    """Exit 2 naming the first of the options (counts, seconds) given a value <= 0: suite.py's --steps 0 meant
-    the rows' own budgets (hours of them), tune.py's --budget 0 a run of no steps."""
+    """Exit 2 naming the first of the options (counts, seconds, scales) given a value <= 0: suite.py's
+    --steps 0 meant the rows' own budgets (hours of them), tune.py's --budget 0 a run of no steps, --every
+    below 0 hung SB3's evaluations."""
     for name in names:
         value = getattr(args, name)
         if value is not None and value <= 0:

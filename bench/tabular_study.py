@@ -143,8 +143,7 @@ def main(argv: list[str] | None = None) -> None:
     unknown = [c for c in configs if c not in CONFIGS]
     if unknown:
         common.fail(f"unknown configuration {unknown[0]!r}; choose from {', '.join(CONFIGS)}")
-    if args.n_maps < 1:
-        common.fail(f"--n-maps takes a positive number of maps, got {args.n_maps}")
+    common.require_positive(args, "n_maps", "workers", "budget_scale")
     seeds = map_seeds(args.maps, args.n_maps, args.first_map)
     overrides = parse_pairs(args.set, "--set", many=False)
     tasks = [

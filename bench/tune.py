@@ -149,11 +149,9 @@ def main() -> None:
     args = parser.parse_args()
     common.stop_children_with_me()
     seeds = common.require_seeds(common.parse_seeds(args.seeds), "tuning")
-    common.require_positive(args, "budget", "episodes", "timeout")
+    common.require_positive(args, "budget", "every", "episodes", "timeout")  # --every 0 meant the default
     grid, fixed = parse_pairs(args.grid, "--grid", True), parse_pairs(args.set, "--set", False)
     threshold = threshold_of(args.threshold, args.env)
-    if args.every is not None and args.every < 1:  # 0 was read as the default, below 0 hung SB3's side
-        common.fail(f"--every takes a positive number of env steps, got {args.every}")
     every = (args.every or max(2500, args.budget // 40)) if threshold is not None else 0
     grid_configs = configs(grid, fixed)
     if args.sb3:

@@ -269,8 +269,7 @@ def main() -> None:
     args = parser.parse_args()
     common.stop_children_with_me()
     args.seeds = common.require_seeds(common.parse_seeds(args.seeds), "report")
-    if args.every < 1:  # 0 never evaluated before the cap; below 0, SB3's evaluation callback never returned
-        common.fail(f"--every takes a positive number of env steps, got {args.every}")
+    common.require_positive(args, "every")  # 0 evaluated only at the cap; below 0 SB3's callback hung
     if args.baseline and not (args.baseline / "agents" / "__init__.py").is_file():
         common.fail(
             f"--baseline {args.baseline}: no agents/__init__.py there (make one with git worktree add)"

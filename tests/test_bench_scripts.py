@@ -231,6 +231,8 @@ def test_the_tabular_study_refuses_bad_input_with_one_line():
     """--n-maps 0 ended in a traceback (min() of no seeds); an unknown configuration exited 1, not 2."""
     assert "--n-maps" in refusal("bench/tabular_study.py", "--maps", "report", "--n-maps", "0")
     assert "'nope'" in refusal("bench/tabular_study.py", "--maps", "report", "--configs", "nope")
+    for option in ("--workers", "--budget-scale"):  # a traceback each (the pool's, learn(0)'s), maps later
+        assert option in refusal("bench/tabular_study.py", "--maps", "report", option, "0")
 
 
 def test_tuning_does_not_rank_a_config_on_the_runs_that_survived():
