@@ -3,6 +3,8 @@ user's own code and for the agents built after it."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import gymnasium as gym
 import keras
 import numpy as np
@@ -78,14 +80,7 @@ def test_td3_of_dtype_policy_float32_computes_in_float32_under_a_global_mixed_po
         agent, shaped = TD3(env, seed=2, hidden=[16, 16]), obs.reshape(-1, 3, 1)
         return [np.asarray(c([shaped, actions])) for c in agent.critics] + [agent.predict(shaped)]
 
-    expected = q_values()
-    keras.mixed_precision.set_global_policy("mixed_bfloat16")
-    try:
-        got = q_values()
-    finally:
-        keras.mixed_precision.set_global_policy("float32")
-    for a, b in zip(expected, got, strict=True):
-        np.testing.assert_array_equal(a, b)
+    _equal_under(q_values, lambda: keras.mixed_precision.set_global_policy("mixed_bfloat16"))
 
 
 class _Offset(gym.ObservationWrapper):
@@ -128,14 +123,7 @@ def test_deep_agents_train_as_in_float32_under_a_users_floatx_float64() -> None:
         dqn = DQN("CartPole-v1", seed=1, learning_starts=50).learn(200)
         return [*ac.actor.get_weights(), *ac.critic.get_weights(), *dqn.q_network.get_weights()]
 
-    expected = trained()
-    keras.config.set_floatx("float64")
-    try:
-        got = trained()
-    finally:
-        keras.config.set_floatx("float32")
-    for a, b in zip(expected, got, strict=True):
-        np.testing.assert_array_equal(a, b)
+    _equal_under(trained, lambda: keras.config.set_floatx("float64"))
 
 
 def test_a_user_network_of_float64_weights_is_refused_by_name() -> None:
@@ -150,3 +138,17 @@ def test_a_user_network_of_float64_weights_is_refused_by_name() -> None:
 
     with pytest.raises(ValueError, match=r"float64 weights.*dtype='float32'"):
         Float64Torso("CartPole-v1", seed=0)
+
+
+def _equal_under(compute: Callable[[], list[np.ndarray]], set_global: Callable[[], None]) -> None:
+    """`compute()` gives the same arrays, bit for bit, after `set_global()` (a user's global Keras setting)
+    as before it; the settings go back to Keras' float32 defaults after."""
+    expected = compute()
+    set_global()
+    try:
+        got = compute()
+    finally:
+        keras.mixed_precision.set_global_policy("float32")
+        keras.config.set_floatx("float32")
+    for a, b in zip(expected, got, strict=True):
+        np.testing.assert_array_equal(a, b)
