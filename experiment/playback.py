@@ -83,6 +83,15 @@ def gif_path(path: str | os.PathLike) -> Path:
     return out
 
 
+def _refuse_sweep_folder(folder: Path) -> None:
+    """A sweep's folder holds runs, not a save: say so and name one ("config.json is missing" named none)."""
+    if not (folder / "sweep.json").is_file() or (folder / "config.json").is_file():
+        return
+    runs_in = sorted(p.name for p in folder.iterdir() if (p / "run.json").is_file())
+    example = f" (e.g. --evaluate {folder / runs_in[0]})" if runs_in else ""
+    raise UsageError(f"{folder} is a sweep's folder, not a save: evaluate one of its runs{example}")
+
+
 MAP_KEYS = ("desc", "random_map", "map_seed", "n_mines", "n_powers")
 """RobotMaze's arguments that make its map: a user's `desc` or `random_map` replaces a saved map whole."""
 
@@ -110,6 +119,7 @@ def evaluate_save(
     --stochastic; the actions sampled from a stream of `seed`): a table of returns; one shown or recorded."""
     positive_count("--episodes", episodes)
     gif = None if gif is None else gif_path(gif)  # refused before the save is loaded and played
+    _refuse_sweep_folder(Path(folder))
     save = saving.resolve_save(folder)
     config = read_config(save)
     env_id = env or config.get("env_id")

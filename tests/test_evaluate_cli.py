@@ -69,3 +69,17 @@ def test_gif_takes_a_gif_name_and_says_so_of_any_other(tmp_path: Path, capsys) -
     assert capsys.readouterr().out.startswith(f"wrote {tmp_path / 'ep.gif'} (")
     with Image.open(tmp_path / "ep.gif") as image:
         assert image.format == "GIF" and image.n_frames > 1
+
+
+def test_evaluate_of_a_sweeps_folder_says_so_and_names_a_run(tmp_path: Path, capsys) -> None:
+    """--evaluate SWEEP_OUT said 'no save at OUT: config.json is missing', as of a folder of nothing ours."""
+    sweep = tmp_path / "sweep"
+    assert main([*TRAIN[:4], "--timesteps", "300", "--seeds", "0-1", "--out", str(sweep)]) == 0
+    capsys.readouterr()
+    assert main(["--evaluate", str(sweep)]) == 2
+    [line] = capsys.readouterr().err.strip().splitlines()
+    assert line == (
+        f"train.py: error: {sweep} is a sweep's folder, not a save: evaluate one of its runs "
+        f"(e.g. --evaluate {sweep / 'seed_0'})"
+    )
+    assert main(["--evaluate", str(sweep / "seed_0"), "--episodes", "2"]) == 0
