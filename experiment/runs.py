@@ -121,11 +121,18 @@ def check_empty(out: Path) -> None:
             raise UsageError(f"{out} {NEVER_SAVED}")
         ours = any((out / name).is_file() for name in ("run.json", "config.json", "sweep.json"))
         resume = f", or --resume {out}" if ours else ""
+        if (out / "run.json").is_file() and not any(saving.has_save_folder(out / n) for n in RESUMABLE):
+            best = out / "best"
+            resume = f" (it has no model/ or checkpoint/ to resume; its best/ is a save: --evaluate {best})"
         raise UsageError(f"{out} already exists and is not empty: choose a new --out{resume}")
 
 
 NEVER_SAVED = "holds a run stopped before its first save: nothing to resume; delete it, or choose a new --out"
 """Said both by a new run and by --resume, so neither sends the user to the other."""
+
+
+RESUMABLE = ("model", "checkpoint")
+"""The saves of a run folder that --resume goes on from (best/ is an evaluation's, not the run's end)."""
 
 
 def never_saved(folder: Path) -> bool:

@@ -13,6 +13,7 @@ import gymnasium as gym
 import pytest
 
 from envs.robot_maze import RobotMazeEnv
+from experiment.inputs import UsageError
 from experiment.runs import RunSpec, resume_run, start_run
 
 
@@ -73,3 +74,23 @@ def test_a_run_that_dies_after_a_new_best_keeps_its_record_of_it(tmp_path: Path)
         assert (result["best_step"], result["best_mean_return"]) == (best_step, best_mean)
     else:
         assert result["best_mean_return"] > best_mean
+
+
+def test_a_new_run_into_a_folder_with_only_best_names_best_not_a_resume(tmp_path: Path) -> None:
+    """A run without checkpoints that dies after a best leaves best/ alone: a new run there was offered
+    `--resume OUT`, which refuses (no model/ or checkpoint/): the two errors pointed at each other."""
+    CrashingMaze.first = None
+    spec = RunSpec(
+        agent="q-learning", env="CrashingMaze-v0", env_kwargs={"crash_at": 1500}, seed=0, timesteps=5000,
+        eval_every=500, checkpoint_every=0, stop_when_solved=False,
+    )  # fmt: skip
+    run = tmp_path / "run"
+    with pytest.raises(RuntimeError, match="simulator died"):
+        start_run(spec, run, verbose=False)
+    assert (run / "best" / "config.json").is_file() and not (run / "checkpoint").exists()
+    with pytest.raises(UsageError) as refused:
+        start_run(spec, run, verbose=False)
+    assert str(refused.value) == (
+        f"{run} already exists and is not empty: choose a new --out (it has no model/ or checkpoint/ to "
+        f"resume; its best/ is a save: --evaluate {run / 'best'})"
+    )
