@@ -48,14 +48,17 @@ class Tables:
         return saving.load_npz(folder / "tables.npz", required)
 
     def _set_state(self, state: dict[str, Any]) -> None:
-        """Install saved tables, refusing any whose shape does not fit this env's spaces."""
+        """Install saved tables, refusing any whose shape does not fit this env's spaces, or that holds
+        anything but finite numbers (a NaN would load silently, then fail in numpy's words in learn())."""
         present = [name for name in self.tables if name in state]
         for name in present:
-            current = getattr(self, name)
-            if state[name].shape != current.shape:
-                raise ValueError(
-                    f"tables.npz: {name} has shape {state[name].shape}, expected {current.shape}"
-                )
+            current, saved = getattr(self, name), state[name]
+            if saved.shape != current.shape:
+                raise ValueError(f"tables.npz: {name} has shape {saved.shape}, expected {current.shape}")
+            if saved.dtype.kind not in "biuf":
+                raise ValueError(f"tables.npz: {name} is not numbers ({saved.dtype})")
+            if saved.dtype.kind == "f" and not np.isfinite(saved).all():
+                raise ValueError(f"tables.npz: {name} holds NaN or infinite values")
         for name in present:
             setattr(self, name, state[name].astype(getattr(self, name).dtype))
 
