@@ -118,6 +118,8 @@ class ReplayBuffer:
                     f"replay buffer {name} has shape {value.shape} ({value.dtype}), "
                     f"expected {(size, *mine.shape[1:])} ({mine.dtype})"
                 )
+            if value.dtype.kind == "f" and not np.isfinite(value).all():  # training never stores one
+                raise ValueError(f"replay buffer {name} holds NaN or infinite values")
         if widen:  # checked first, changed after: a refused state leaves the buffer as it was
             self.keep_obs_as(self.obs_dtype)
         for name in FIELDS:
