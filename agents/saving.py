@@ -293,8 +293,8 @@ def load_episodes(path: Path) -> tuple[list[float], list[int]]:
     for name, array in (("returns", returns), ("lengths", lengths)):
         if array.ndim != 1:
             raise ValueError(f"{path}: {name} is not one-dimensional (shape {array.shape})")
-    if returns.dtype.kind not in "iuf":
-        raise ValueError(f"{path}: returns is not numbers ({returns.dtype})")
+    if returns.dtype.kind not in "iuf" or not np.isfinite(returns).all():  # training refuses non-finite
+        raise ValueError(f"{path}: returns is not numbers, or not all finite ({returns.dtype})")
     if lengths.dtype.kind not in "iu" or (lengths < 0).any():
         raise ValueError(f"{path}: lengths is not whole numbers of 0 or more ({lengths.dtype})")
     if len(returns) != len(lengths):

@@ -59,3 +59,14 @@ def test_the_cli_refuses_a_nan_table_with_one_line_and_status_2(tmp_path: Path, 
     err = capsys.readouterr().err.strip()
     assert status == 2
     assert len(err.splitlines()) == 1 and "q_table" in err and "high <= 0" not in err, err
+
+
+def test_an_episode_history_with_a_nan_return_is_refused_naming_it(tmp_path: Path) -> None:
+    """Training refuses a non-finite reward, so a NaN return is damage: it loaded into episode_returns."""
+    QLearning(MAZE, seed=0).learn(300).save(tmp_path / "s")
+    episodes = dict(np.load(tmp_path / "s" / "episodes.npz", allow_pickle=False))
+    episodes["returns"] = episodes["returns"].astype(np.float64)
+    episodes["returns"][0] = np.nan
+    np.savez(tmp_path / "s" / "episodes.npz", **episodes)
+    with pytest.raises(ValueError, match=r"episodes\.npz: returns is not numbers, or not all finite"):
+        load_agent(tmp_path / "s")
