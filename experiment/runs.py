@@ -138,7 +138,7 @@ RESUMABLE = ("model", "checkpoint")
 def never_saved(folder: Path) -> bool:
     """A run folder (run.json) with no save folder yet: a run killed before its first save (a damaged save
     is not this, and loading it names the damaged file)."""
-    saves = (folder / name for name in ("model", "checkpoint", "best"))
+    saves = (folder / name for name in (*RESUMABLE, "best"))
     return (folder / "run.json").is_file() and not any(saving.has_save_folder(save) for save in saves)
 
 

@@ -254,18 +254,13 @@ class DDPG(OffPolicyAgent):
 
     def _env_action(self, action: np.ndarray) -> np.ndarray:
         # _explore clipped it to the float32 bounds: a float32 Box's own (every preset's), so it goes as it is
-        return action if self.action_space.dtype == np.float32 else self._in_space(action)
-
-    def _in_space(self, actions: np.ndarray) -> np.ndarray:
-        """Actions as the env takes them (float32 spaces: the same numbers as the float32 clip); an integer
-        Box's are whole (its env got float32 ones, outside its space); the replay keeps the actor's."""
-        return bounds.in_space(actions, self.action_space)
+        return action if self.action_space.dtype == np.float32 else bounds.in_space(action, self.action_space)
 
     # ---- prediction -----------------------------------------------------------------------------------
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         """mu(s), clipped to the bounds as the env got it in training: a user's `build_actor` need not end
         in tanh (SB3 clips too). The policy is deterministic, so `deterministic` changes nothing."""
-        return self._in_space(self.acting_output(obs))
+        return bounds.in_space(self.acting_output(obs), self.action_space)
 
     # ---- saving ---------------------------------------------------------------------------------------
     def _networks_to_save(self, folder: Path) -> dict[str, keras.Model]:
